@@ -1,0 +1,1 @@
+"""Built-in robot programs (installed as ``swarmrt.agents``): one module per kind of agent."""

@@ -1,0 +1,125 @@
+"""The follower: an estimate of the leader's state plus a tracking law to its formation point.
+
+Estimate (``[estimator] kind``): ``distributed`` — eq. (43) from the neighbours' estimates (and the
+leader's state if pinned); ``centralized`` — the leader's state read directly (baseline);
+``consensus`` — the mean of the neighbours' actual offset-free poses (baseline, no estimator).
+
+Tracking law (``[follower] controller``): ``pd`` — eqs. (61) + (69) with the named 1/Ω guard;
+``p`` — the same with K2 = 0 (ablation); ``kanayama`` — the non-singular Kanayama law.
+Ω̇ and u̇_y of eq. (69) are one-step backward differences (zero on the first tick).
+"""
+
+from __future__ import annotations
+
+from math import cos, sin
+
+from swarmrt.agent import Agent, Observation, Output, register_agent
+from swarmrt.control.estimator import (
+    EstimatorRate,
+    State5,
+    centralized_estimate,
+    consensus_estimate,
+    distributed_derivative,
+    euler_update,
+    unicycle_rate,
+)
+from swarmrt.control.follower import angular_law, formation_error, kanayama_law, pd_velocity_law
+from swarmrt.control.kinematics import Pose
+
+_ZERO5: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@register_agent("follower")
+class FollowerAgent(Agent):
+    diag_keys = ("est_x", "est_y", "est_theta", "est_v", "est_omega", "guard")
+
+    def __init__(self, robot, topology):
+        super().__init__(robot, topology)
+        self._dt = topology.sim.dt
+        self._leader = topology.leader_id
+        est = topology.estimator
+        self._kind = est.kind
+        self._egains = est.gains()
+        self._init = est.init
+        nbrs = topology.in_neighbours()[robot.id]
+        self._pinned = self._leader in nbrs
+        self._peers = [j for j in nbrs if j != self._leader]
+        fol = topology.follower
+        self._controller = fol.controller
+        self._k1, self._k2, self._k3 = fol.k1, (0.0 if fol.controller == "p" else fol.k2), fol.k3
+        self._kx, self._ky, self._kth = fol.kx, fol.ky, fol.ktheta
+        self._guard = fol.omega_guard()
+        self._offset = robot.offset
+        self._z: State5 = _ZERO5
+        self._rate = EstimatorRate(dz=_ZERO5, xi=_ZERO5)
+        self._prev_omega: float | None = None
+        self._prev_uy = 0.0
+
+    # -- estimate -----------------------------------------------------------------------------
+
+    def initial_message(self, pose: Pose) -> State5:
+        dx, dy = self._offset
+        if self._kind == "consensus":
+            return (pose[0] - dx, pose[1] - dy, pose[2], 0.0, 0.0)
+        if self._init == "zero":
+            self._z = _ZERO5
+        else:  # "self": the desired point starts where the robot is
+            self._z = (pose[0] - dx, pose[1] - dy, pose[2], 0.0, 0.0)
+        return self._z
+
+    def _estimate(self, obs: Observation) -> tuple[State5, EstimatorRate]:
+        inputs = obs.inputs
+        if self._kind == "distributed":
+            leader = inputs.get(self._leader) if self._pinned else None
+            peers = [inputs[j] for j in self._peers if j in inputs]
+            return self._z, distributed_derivative(self._z, leader, peers, self._egains)
+        if self._kind == "centralized":
+            if self._leader in inputs:
+                z = inputs[self._leader]
+                return z, centralized_estimate(z)
+            return self._z, EstimatorRate(dz=unicycle_rate(self._z), xi=_ZERO5)
+        refs = [inputs[j] for j in (self._peers + ([self._leader] if self._pinned else [])) if j in inputs]
+        if refs:
+            return consensus_estimate(refs)
+        return self._z, EstimatorRate(dz=unicycle_rate(self._z), xi=_ZERO5)
+
+    # -- step ---------------------------------------------------------------------------------
+
+    def step(self, obs: Observation) -> Output:
+        z, rate = self._estimate(obs)
+        dz = rate.dz
+        err = formation_error(z[0], z[1], z[2], dz[0], dz[1], self._offset, obs.pose)
+        guard = 0.0
+        if self._controller == "kanayama":
+            v_d = dz[0] * cos(z[2]) + dz[1] * sin(z[2])
+            v, w = kanayama_law(v_d, dz[2], err, self._kx, self._ky, self._kth)
+        else:
+            w = angular_law(dz[2], err.e_theta, self._k3)
+            if self._prev_omega is None:
+                w_dot = uy_dot = 0.0
+            else:
+                w_dot = (w - self._prev_omega) / self._dt
+                uy_dot = (err.u_y - self._prev_uy) / self._dt
+            v, active = pd_velocity_law(w, w_dot, err, uy_dot, self._k1, self._k2, self._guard)
+            guard = 1.0 if active else 0.0
+            self._prev_omega = w
+            self._prev_uy = err.u_y
+        if self._kind == "distributed":
+            self._z = euler_update(z, dz, self._dt)
+            publish = self._z
+        elif self._kind == "consensus":
+            self._z = z
+            x, y, th = obs.pose
+            publish = (x - self._offset[0], y - self._offset[1], th, v, w)
+        else:
+            self._z = z
+            publish = z
+        diag = {
+            "est_x": z[0],
+            "est_y": z[1],
+            "est_theta": z[2],
+            "est_v": z[3],
+            "est_omega": z[4],
+            "guard": guard,
+        }
+        return Output(cmd=(v, w), publish=publish, diag=diag)

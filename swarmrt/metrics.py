@@ -1,0 +1,136 @@
+"""Every metric of a run, defined once (DIGEST §8), computed from the recorded time series.
+
+* Position RMSE of robot i: sqrt(mean_t |p_i − p_i*|²) with p_0* = reference and
+  p_i* = reference + Δ_i (objective 19), over every recorded tick *including t = 0*.
+* Heading RMSE: sqrt(mean_t wrap(θ_i − θ_r)²).
+* Final position error: |p_i − p_i*| at the last recorded tick.
+* Estimator error of follower i: (x̂_i − x0, ŷ_i − y0, wrap(θ̂_i − θ0), v̂_i − v0, ω̂_i − ω0) at the
+  last tick, against the leader's true state at the same tick.
+* E(t) = (Σ_followers |x_i − x_r − Δx_i|² + |y_i − y_r − Δy_i|² + wrap(θ_i − θ_r)²)^½ (§4.4);
+  convergence time = first t after which E stays below ``[metrics] convergence_threshold``.
+* Control effort and chattering per robot: RMS and total variation of v and ω.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmrt.topology import Topology
+
+
+def load_timeseries(path: str | Path) -> dict[str, np.ndarray]:
+    """Read ``timeseries.csv`` into columns. A partial last line (a killed run) is dropped."""
+    text = Path(path).read_text(encoding="utf-8")
+    lines = text.split("\n")
+    header = lines[0].split(",")
+    body = [ln for ln in lines[1:] if ln]
+    if body and (not text.endswith("\n") or body[-1].count(",") != len(header) - 1):
+        body = body[:-1]
+    body = [ln for ln in body if ln.count(",") == len(header) - 1]
+    if not body:
+        return {h: np.zeros(0) for h in header}
+    data = np.loadtxt(io.StringIO("\n".join(body)), delimiter=",", ndmin=2)
+    return {h: data[:, n] for n, h in enumerate(header)}
+
+
+def wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _f(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def formation_errors(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, np.ndarray]:
+    """Position error |p_i − p_i*| of every robot at every tick."""
+    out = {}
+    for r in topology.robots:
+        dx = ts[f"{r.id}.x"] - ts["ref.x"] - r.offset[0]
+        dy = ts[f"{r.id}.y"] - ts["ref.y"] - r.offset[1]
+        out[r.id] = np.hypot(dx, dy)
+    return out
+
+
+def total_error(ts: dict[str, np.ndarray], topology: Topology) -> np.ndarray:
+    """E(t) of §4.4 over the followers."""
+    acc = np.zeros_like(ts["t"])
+    for r in topology.robots:
+        if r.role != "follower":
+            continue
+        dx = ts[f"{r.id}.x"] - ts["ref.x"] - r.offset[0]
+        dy = ts[f"{r.id}.y"] - ts["ref.y"] - r.offset[1]
+        dth = wrap(ts[f"{r.id}.theta"] - ts["ref.theta"])
+        acc = acc + dx * dx + dy * dy + dth * dth
+    return np.sqrt(acc)
+
+
+def convergence_time(t: np.ndarray, e: np.ndarray, threshold: float) -> float | None:
+    """First time after which ``e`` stays below ``threshold`` (None: it never settles)."""
+    if len(e) == 0:
+        return None
+    above = ~(e < threshold)  # nan counts as above
+    if above[-1]:
+        return None
+    idx = np.nonzero(above)[0]
+    return float(t[0]) if len(idx) == 0 else float(t[idx[-1] + 1])
+
+
+def robot_metrics(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, dict[str, Any]]:
+    errs = formation_errors(ts, topology)
+    lead = topology.leader_id
+    out: dict[str, dict[str, Any]] = {}
+    for r in topology.robots:
+        rid = r.id
+        e = errs[rid]
+        ok = np.isfinite(e)
+        dth = wrap(ts[f"{rid}.theta"] - ts["ref.theta"])
+        v, w = ts[f"{rid}.v"], ts[f"{rid}.omega"]
+        m: dict[str, Any] = {
+            "role": r.role,
+            "rmse_position": _f(np.sqrt(np.mean(e[ok] ** 2))) if ok.any() else None,
+            "final_position_error": _f(e[-1]) if len(e) else None,
+            "rmse_heading": _f(np.sqrt(np.nanmean(dth**2))) if len(dth) else None,
+            "v_rms": _f(np.sqrt(np.nanmean(v**2))) if len(v) else None,
+            "omega_rms": _f(np.sqrt(np.nanmean(w**2))) if len(w) else None,
+            "v_total_variation": _f(np.nansum(np.abs(np.diff(v)))),
+            "omega_total_variation": _f(np.nansum(np.abs(np.diff(w)))),
+        }
+        if r.role == "follower" and f"{rid}.est_x" in ts and len(e):
+            m["estimator_final_error"] = {
+                "x": _f(ts[f"{rid}.est_x"][-1] - ts[f"{lead}.x"][-1]),
+                "y": _f(ts[f"{rid}.est_y"][-1] - ts[f"{lead}.y"][-1]),
+                "theta": _f(wrap(ts[f"{rid}.est_theta"][-1:] - ts[f"{lead}.theta"][-1:])[0]),
+                "v": _f(ts[f"{rid}.est_v"][-1] - ts[f"{lead}.v"][-1]),
+                "omega": _f(ts[f"{rid}.est_omega"][-1] - ts[f"{lead}.omega"][-1]),
+            }
+        if f"{rid}.guard" in ts:
+            g = ts[f"{rid}.guard"]
+            active = int(np.nansum(g > 0.5))
+            m["pd_guard"] = {
+                "active_ticks": active,
+                "active_fraction": _f(active / len(g)) if len(g) else None,
+            }
+        out[rid] = m
+    return out
+
+
+def run_metrics(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, Any]:
+    """The metric part of ``summary.json``."""
+    e = total_error(ts, topology)
+    thr = topology.metrics.convergence_threshold
+    return {
+        "robots": robot_metrics(ts, topology),
+        "E_final": _f(e[-1]) if len(e) else None,
+        "E_max": _f(np.nanmax(e)) if len(e) else None,
+        "convergence_threshold": thr,
+        "convergence_time_s": convergence_time(ts["t"], e, thr),
+        "rmse_includes_t0": True,
+        "recorded_ticks": len(ts["t"]),
+        "recorded_until_s": _f(ts["t"][-1]) if len(ts["t"]) else None,
+    }

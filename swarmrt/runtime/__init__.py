@@ -1,0 +1,1 @@
+"""Process-per-robot runtime over Zenoh."""

@@ -1,0 +1,93 @@
+"""The in-process simulator: the lockstep protocol of ``swarmrt up`` executed with direct calls.
+
+Every robot's agent runs inside a :class:`~swarmrt.node.RobotNode`, exactly as in a robot
+process; the plant is :class:`~swarmrt.plant.Plant`, exactly as in the plant process; only the
+bus differs (here, a loop hands each published message to the nodes that subscribe to it).
+One tick k:
+
+1. every node steps on its pose at k and the messages delivered to it (published at k−1);
+2. the recorder writes row k;
+3. every published message goes to the publisher's out-neighbours (arrival for tick k+1);
+4. the plant integrates the commands of tick k (not after the last tick).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from swarmrt.agent import Output, make_agent
+from swarmrt.control.graph import out_neighbours
+from swarmrt.node import LinkFilter, RobotNode
+from swarmrt.plant import Plant
+from swarmrt.recorder import Recorder, diag_keys_by_robot
+from swarmrt.run import SUMMARY, build_summary, write_json_atomic
+from swarmrt.topology import Topology
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class SimResult:
+    run_dir: Path
+    summary: dict[str, Any]
+
+
+def run_sim(
+    topology: Topology,
+    run_dir: Path,
+    *,
+    topology_path: str | Path | None = None,
+    link_filter: LinkFilter | None = None,
+    progress: Progress | None = None,
+    base_dir: Path | None = None,
+) -> SimResult:
+    """Simulate ``topology`` in this process and write ``timeseries.csv`` + ``summary.json``."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ids = topology.robot_ids
+    nbrs = topology.in_neighbours()
+    outs = out_neighbours(topology.effective_edges(), ids)
+    nodes = {
+        r.id: RobotNode(make_agent(r, topology, base_dir), r.id, nbrs[r.id], link_filter)
+        for r in topology.robots
+    }
+    plant = Plant(topology)
+    recorder = Recorder(run_dir, topology, diag_keys_by_robot(topology, base_dir))
+    dt = topology.sim.dt
+    ticks = topology.ticks
+    t0 = time.perf_counter()
+    try:
+        for rid in ids:
+            msg = nodes[rid].agent.initial_message(plant.poses[rid])
+            for dst in outs[rid]:
+                nodes[dst].receive(rid, -1, msg)
+        every = max(1, ticks // 200)
+        for k in range(ticks + 1):
+            t = k * dt
+            step_out: dict[str, Output] = {}
+            for rid in ids:
+                step_out[rid] = nodes[rid].step(k, t, plant.poses[rid])
+            recorder.write(k, plant.poses, step_out)
+            for rid in ids:
+                pub = step_out[rid].publish
+                for dst in outs[rid]:
+                    nodes[dst].receive(rid, k, pub)
+            if k < ticks:
+                for rid in ids:
+                    v, w = step_out[rid].cmd
+                    plant.set_command(rid, v, w)
+                plant.advance()
+            if progress is not None and (k % every == 0 or k == ticks):
+                progress(k, ticks)
+    finally:
+        recorder.close()
+    wall = time.perf_counter() - t0
+    summary = build_summary(
+        run_dir, topology, topology_path, mode="sim", clock="lockstep", wall_time_s=wall
+    )
+    write_json_atomic(run_dir / SUMMARY, summary)
+    return SimResult(run_dir=run_dir, summary=summary)
