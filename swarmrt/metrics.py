@@ -9,6 +9,10 @@
 * E(t) = (Σ_followers |x_i − x_r − Δx_i|² + |y_i − y_r − Δy_i|² + wrap(θ_i − θ_r)²)^½ (§4.4);
   convergence time = first t after which E stays below ``[metrics] convergence_threshold``.
 * Control effort and chattering per robot: RMS and total variation of v and ω.
+
+Time series of the same quantities (for figures): :func:`formation_errors`, :func:`heading_errors`,
+:func:`leader_tracking_errors` (x_e0, y_e0, θ_e0 of DIGEST §3), :func:`leader_velocity_errors`,
+:func:`estimator_errors`, :func:`total_error`, :func:`guard_activity`.
 """
 
 from __future__ import annotations
@@ -57,6 +61,92 @@ def formation_errors(ts: dict[str, np.ndarray], topology: Topology) -> dict[str,
     return out
 
 
+def heading_errors(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, np.ndarray]:
+    """Heading error wrap(θ_i − θ_r) of every robot at every tick [rad, in (−π, π]]."""
+    return {r.id: wrap(ts[f"{r.id}.theta"] - ts["ref.theta"]) for r in topology.robots}
+
+
+def leader_tracking_errors(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, np.ndarray]:
+    """The leader's tracking error in its own body frame (DIGEST §3, paper Fig. 7).
+
+    x_e0 = cos θ0 (x_r − x0) + sin θ0 (y_r − y0), y_e0 = −sin θ0 (x_r − x0) + cos θ0 (y_r − y0)
+    [m], θ_e0 = wrap(θ_r − θ0) [rad]; keys ``x_e0``, ``y_e0``, ``theta_e0``.
+    """
+    lead = topology.leader_id
+    th0 = ts[f"{lead}.theta"]
+    dx = ts["ref.x"] - ts[f"{lead}.x"]
+    dy = ts["ref.y"] - ts[f"{lead}.y"]
+    c, s = np.cos(th0), np.sin(th0)
+    return {
+        "x_e0": c * dx + s * dy,
+        "y_e0": -s * dx + c * dy,
+        "theta_e0": wrap(ts["ref.theta"] - th0),
+    }
+
+
+def leader_velocity_errors(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, np.ndarray]:
+    """Velocity errors of the leader (paper Fig. 9).
+
+    ``v_e0`` = v_r − v0 [m/s], ``omega_e0`` = ω_r − ω0 [rad/s].
+    """
+    lead = topology.leader_id
+    return {
+        "v_e0": ts["ref.v"] - ts[f"{lead}.v"],
+        "omega_e0": ts["ref.omega"] - ts[f"{lead}.omega"],
+    }
+
+
+def estimator_errors(
+    ts: dict[str, np.ndarray], topology: Topology
+) -> dict[str, dict[str, np.ndarray]]:
+    """Estimator error of each follower that records an estimate (DIGEST §8, paper Figs. 11, 13).
+
+    Per follower id: ``x`` = x̂_i − x0, ``y`` = ŷ_i − y0 [m], ``theta`` = wrap(θ̂_i − θ0) [rad],
+    ``v`` = v̂_i − v0 [m/s], ``omega`` = ω̂_i − ω0 [rad/s], against the leader's true state at the
+    same tick.
+    """
+    lead = topology.leader_id
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for rid in topology.follower_ids:
+        if f"{rid}.est_x" not in ts:
+            continue
+        e = {f: ts[f"{rid}.est_{f}"] - ts[f"{lead}.{f}"] for f in ("x", "y", "theta", "v", "omega")}
+        e["theta"] = wrap(e["theta"])
+        out[rid] = e
+    return out
+
+
+def moving_average(y: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving average over ``n`` samples; nan samples are left out of each window
+    (a window with no finite sample gives nan)."""
+    y = np.asarray(y, dtype=float)
+    n = max(1, min(int(n), len(y)))
+    if len(y) == 0 or n == 1:
+        return y.copy()
+    ok = np.isfinite(y)
+    kernel = np.ones(n)
+    total = np.convolve(np.where(ok, y, 0.0), kernel, mode="same")
+    count = np.convolve(ok.astype(float), kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1.0), np.nan)
+
+
+def guard_activity(
+    ts: dict[str, np.ndarray], topology: Topology, window_s: float = 1.0
+) -> dict[str, np.ndarray]:
+    """Fraction of ticks on which each follower's 1/Ω guard acted, over a centred window of
+    ``window_s`` seconds (followers that record ``guard`` only; nan ticks are left out)."""
+    n = max(1, round(window_s / topology.sim.dt))
+    out = {}
+    for rid in topology.follower_ids:
+        g = ts.get(f"{rid}.guard")
+        if g is None:
+            continue
+        active = np.where(np.isfinite(g), (g > 0.5).astype(float), np.nan)
+        out[rid] = moving_average(active, n)
+    return out
+
+
 def total_error(ts: dict[str, np.ndarray], topology: Topology) -> np.ndarray:
     """E(t) of §4.4 over the followers."""
     acc = np.zeros_like(ts["t"])
@@ -83,13 +173,14 @@ def convergence_time(t: np.ndarray, e: np.ndarray, threshold: float) -> float | 
 
 def robot_metrics(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, dict[str, Any]]:
     errs = formation_errors(ts, topology)
-    lead = topology.leader_id
+    herrs = heading_errors(ts, topology)
+    eerrs = estimator_errors(ts, topology)
     out: dict[str, dict[str, Any]] = {}
     for r in topology.robots:
         rid = r.id
         e = errs[rid]
         ok = np.isfinite(e)
-        dth = wrap(ts[f"{rid}.theta"] - ts["ref.theta"])
+        dth = herrs[rid]
         v, w = ts[f"{rid}.v"], ts[f"{rid}.omega"]
         m: dict[str, Any] = {
             "role": r.role,
@@ -101,14 +192,8 @@ def robot_metrics(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, di
             "v_total_variation": _f(np.nansum(np.abs(np.diff(v)))),
             "omega_total_variation": _f(np.nansum(np.abs(np.diff(w)))),
         }
-        if r.role == "follower" and f"{rid}.est_x" in ts and len(e):
-            m["estimator_final_error"] = {
-                "x": _f(ts[f"{rid}.est_x"][-1] - ts[f"{lead}.x"][-1]),
-                "y": _f(ts[f"{rid}.est_y"][-1] - ts[f"{lead}.y"][-1]),
-                "theta": _f(wrap(ts[f"{rid}.est_theta"][-1:] - ts[f"{lead}.theta"][-1:])[0]),
-                "v": _f(ts[f"{rid}.est_v"][-1] - ts[f"{lead}.v"][-1]),
-                "omega": _f(ts[f"{rid}.est_omega"][-1] - ts[f"{lead}.omega"][-1]),
-            }
+        if rid in eerrs and len(e):
+            m["estimator_final_error"] = {f: _f(a[-1]) for f, a in eerrs[rid].items()}
         if f"{rid}.guard" in ts:
             g = ts[f"{rid}.guard"]
             active = int(np.nansum(g > 0.5))
