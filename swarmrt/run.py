@@ -47,7 +47,8 @@ def build_summary(
     ts = load_timeseries(run_dir / TIMESERIES)
     summary: dict[str, Any] = {
         "swarmrt_version": __version__,
-        "topology": str(topology_path) if topology_path is not None else None,
+        # absolute, so that `swarmrt report` finds the file from any working directory
+        "topology": str(Path(topology_path).resolve()) if topology_path is not None else None,
         "name": topology.name,
         "mode": mode,
         "clock": clock,
@@ -64,6 +65,8 @@ def build_summary(
         "timeseries": TIMESERIES,
     }
     summary.update(run_metrics(ts, topology))
+    # the topology exactly as run (after --set/--duration overrides), for `swarmrt report`
+    summary["topology_effective"] = topology.model_dump(mode="json")
     if wall_time_s:
         summary["real_time_factor"] = topology.sim.duration / wall_time_s
     if extra:
