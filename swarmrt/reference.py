@@ -47,7 +47,9 @@ def rates_from_spec(spec: dict) -> ReferenceRates:
     shape = spec["shape"]
     if shape == "expr":
         return ReferenceRates(v=compile_expr(str(spec["v"])), omega=compile_expr(str(spec["omega"])))
-    speed = float(spec["speed"])
+    if shape == "figure-eight":
+        return figure_eight_rates(float(spec["size"]), float(spec["period"]))
+    speed = float(spec["speed"])  # every remaining shape needs a speed (figure-eight has none)
     if shape == "line":
         return ReferenceRates(v=lambda t: speed, omega=lambda t: 0.0)
     if shape == "circle":
@@ -56,8 +58,6 @@ def rates_from_spec(spec: dict) -> ReferenceRates:
     if shape == "sinusoid":
         amp, freq = float(spec["amplitude"]), float(spec["frequency"])
         return ReferenceRates(v=lambda t: speed, omega=lambda t: amp * math.cos(freq * t))
-    if shape == "figure-eight":
-        return figure_eight_rates(float(spec["size"]), float(spec["period"]))
     raise ValueError(f"unknown reference shape {shape!r}")
 
 
