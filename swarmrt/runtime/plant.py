@@ -1,0 +1,344 @@
+"""The plant process: owns the kinematics, the clock and the record.
+
+Lockstep (default): publish every robot's pose of tick k, wait until every expected robot has
+sent its command of tick k, record the row, integrate, go on — deterministic and as fast as the
+swarm answers. Real time: tick on wall time at 1/dt; a command of tick k that has not arrived
+when tick k+1 is due is a *deadline miss*, and the plant holds the robot's last command.
+
+Expected robots: all of them at the start (the plant waits for every robot's liveliness token
+before tick 0, up to ``--start-timeout`` seconds, then fails naming who is missing); a robot whose
+token disappears is no longer waited for and its command becomes (0, 0) (a motor watchdog); a
+robot that sends a command again is expected again from then on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from swarmrt import keys, messages
+from swarmrt.agent import Output
+from swarmrt.messages import BadMessage
+from swarmrt.plant import Plant
+from swarmrt.recorder import Recorder, diag_keys_by_robot
+from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
+from swarmrt.runtime.zconfig import ZenohOptions, open_session
+from swarmrt.topology import Topology, load_topology
+
+EXIT_START_TIMEOUT = 3
+
+
+def _percentiles(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"p50": None, "p99": None, "max": None}
+    v = sorted(values)
+    n = len(v)
+    return {"p50": v[n // 2], "p99": v[min(n - 1, math.ceil(0.99 * n) - 1)], "max": v[-1]}
+
+
+class PlantProcess:
+    def __init__(
+        self,
+        topology: Topology,
+        run_id: str,
+        run_dir: Path,
+        zopts: ZenohOptions,
+        clock: str = "lockstep",
+        start_timeout: float = 30.0,
+        stop: threading.Event | None = None,
+    ):
+        self.topology = topology
+        self.run_id = keys.check_run_id(run_id)
+        self.run_dir = Path(run_dir)
+        self.zopts = zopts
+        self.clock = clock
+        self.start_timeout = start_timeout
+        self.stop = stop or threading.Event()
+        self.ids = topology.robot_ids
+        self.plant = Plant(topology)
+        self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.alive: set[str] = set()
+        self.expected: set[str] = set()
+        self.counters: dict[str, Any] = {
+            "pid": os.getpid(),
+            "ticks": 0,
+            "received": 0,
+            "dropped_bad": 0,
+            "dropped_stale": 0,
+            "deadline_misses": 0,
+            "deadline_misses_by_robot": dict.fromkeys(self.ids, 0),
+        }
+        self.tick_jitter_ms: list[float] = []
+        self.cmd_latency_ms: list[float] = []
+
+    def _on_cmd(self, sample) -> None:
+        self.q.put(("cmd", (str(sample.key_expr), sample.payload.to_bytes(), time.perf_counter())))
+
+    def _on_alive(self, sample) -> None:
+        self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
+
+    def run(self) -> int:
+        import zenoh
+
+        self._delete = zenoh.SampleKind.DELETE
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        session = open_session(self.zopts)
+        recorder = None
+        complete = False
+        try:
+            run = self.run_id
+            sub_cmd = session.declare_subscriber(keys.all_cmds(run), self._on_cmd)
+            sub_alive = session.liveliness().declare_subscriber(
+                keys.all_alive(run), self._on_alive, history=True
+            )
+            self._pub_pose = {rid: session.declare_publisher(keys.pose(run, rid)) for rid in self.ids}
+            self._pub_clock = session.declare_publisher(keys.clock(run))
+            self._pub_event = session.declare_publisher(keys.event(run))
+            self._pub_stats = session.declare_publisher(keys.stats(run, "plant"))
+            token = session.liveliness().declare_token(keys.alive(run, "plant"))
+            try:
+                if not self._wait_for_robots():
+                    return EXIT_START_TIMEOUT if not self.stop.is_set() else 0
+                recorder = Recorder(self.run_dir, self.topology, diag_keys_by_robot(self.topology))
+                if self.clock == "realtime":
+                    complete = self._run_realtime(recorder)
+                else:
+                    complete = self._run_lockstep(recorder)
+            finally:
+                if recorder is not None:
+                    recorder.close()
+                self._publish_stats(final=True, complete=complete)
+                self._event("run_end", detail={"complete": complete, "ticks": self.counters["ticks"]})
+                time.sleep(0.05)  # let the last messages leave before the session closes
+                token.undeclare()
+                sub_cmd.undeclare()
+                sub_alive.undeclare()
+        finally:
+            session.close()
+        return 0
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _event(self, what: str, robot: str | None = None, detail: dict | None = None, t: float = 0.0):
+        self._pub_event.put(
+            messages.encode(
+                {"v": messages.SCHEMA_VERSION, "kind": "event", "t": t, "what": what,
+                 "robot": robot, "detail": detail or {}}
+            )
+        )
+
+    def _handle_alive(self, rid: str, kind) -> None:
+        if rid not in self.plant.poses:
+            return
+        if kind == self._delete:
+            self.alive.discard(rid)
+            self.expected.discard(rid)
+            self.plant.set_command(rid, 0.0, 0.0)
+        else:
+            self.alive.add(rid)
+
+    def _wait_for_robots(self) -> bool:
+        deadline = time.monotonic() + self.start_timeout
+        while not self.stop.is_set():
+            missing = [r for r in self.ids if r not in self.alive]
+            if not missing:
+                self.expected = set(self.ids)
+                return True
+            if time.monotonic() > deadline:
+                msg = (f"plant: no robot process for {', '.join(missing)} after "
+                       f"{self.start_timeout:g} s (run {self.run_id}); start them with "
+                       f"`swarmrt agent {self.topology.name} --robot ID --run-id {self.run_id}`")
+                print(msg, file=sys.stderr, flush=True)
+                self._event("start_timeout", detail={"missing": missing})
+                return False
+            try:
+                kind, payload = self.q.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if kind == "alive":
+                self._handle_alive(*payload)
+        return False
+
+    def _decode_cmd(self, key: str, payload: bytes) -> dict | None:
+        try:
+            m = messages.decode(payload, "cmd")
+        except BadMessage:
+            self.counters["dropped_bad"] += 1
+            return None
+        if m["id"] != keys.robot_of(key) or m["id"] not in self.plant.poses:
+            self.counters["dropped_bad"] += 1
+            return None
+        self.counters["received"] += 1
+        return m
+
+    def _publish_tick(self, k: int, t: float) -> None:
+        self._pub_clock.put(
+            messages.encode({"v": messages.SCHEMA_VERSION, "kind": "clock", "k": k, "t": t,
+                             "live": sorted(self.expected)})
+        )
+        for rid in self.ids:
+            self._pub_pose[rid].put(messages.pose(rid, k, t, self.plant.poses[rid]))
+
+    # -- lockstep ----------------------------------------------------------------------------
+
+    def _run_lockstep(self, recorder: Recorder) -> bool:
+        dt, ticks = self.topology.sim.dt, self.topology.ticks
+        q = self.q
+        last_stats = time.monotonic()
+        for k in range(ticks + 1):
+            t = k * dt
+            self._publish_tick(k, t)
+            outs: dict[str, Output | None] = dict.fromkeys(self.ids)
+            got: set[str] = set()
+            while not self.stop.is_set():
+                if self.expected <= got:
+                    break
+                try:
+                    kind, payload = q.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                if kind == "alive":
+                    self._handle_alive(*payload)
+                    continue
+                key, data, _ = payload
+                m = self._decode_cmd(key, data)
+                if m is None:
+                    continue
+                if m["k"] != k:
+                    self.counters["dropped_stale"] += 1
+                    continue
+                rid = m["id"]
+                self.expected.add(rid)
+                got.add(rid)
+                outs[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
+            if self.stop.is_set():
+                return False
+            recorder.write(k, self.plant.poses, outs)
+            self.counters["ticks"] = k + 1
+            if k < ticks:
+                for rid, out in outs.items():
+                    if out is not None:
+                        self.plant.set_command(rid, *out.cmd)
+                    elif rid not in self.expected:
+                        self.plant.set_command(rid, 0.0, 0.0)
+                self.plant.advance()
+            now = time.monotonic()
+            if now - last_stats > 1.0:
+                self._publish_stats(final=False, complete=False)
+                last_stats = now
+        return True
+
+    # -- real time ---------------------------------------------------------------------------
+
+    def _run_realtime(self, recorder: Recorder) -> bool:
+        """Tick k is due at start + k·dt. At that moment the commands of tick k−1 that arrived
+        are applied (a robot whose command did not arrive is a deadline miss and keeps its last
+        command), row k−1 is recorded, the plant integrates and publishes the poses of tick k."""
+        dt, ticks = self.topology.sim.dt, self.topology.ticks
+        start = time.perf_counter() + 0.05
+        last_stats = time.monotonic()
+        misses = self.counters["deadline_misses_by_robot"]
+        latest: dict[str, Output | None] = dict.fromkeys(self.ids)
+        arrived_k: dict[str, int] = {}
+        prev_poses = dict(self.plant.poses)
+        sent_at = start
+        for k in range(ticks + 2):
+            due = start + k * dt
+            while (now := time.perf_counter()) < due:
+                self._drain_realtime(due - now, latest, arrived_k, sent_at)
+            self._drain_realtime(0.0, latest, arrived_k, sent_at)
+            if k > 0:
+                self.tick_jitter_ms.append((time.perf_counter() - due) * 1e3)
+                for rid in self.expected:
+                    if arrived_k.get(rid, -1) < k - 1:
+                        misses[rid] += 1
+                        self.counters["deadline_misses"] += 1
+                recorder.write(k - 1, prev_poses, latest)
+                self.counters["ticks"] = k
+                if k - 1 == ticks:
+                    break
+                for rid in self.ids:
+                    out = latest[rid]
+                    if rid not in self.expected:
+                        self.plant.set_command(rid, 0.0, 0.0)
+                    elif out is not None:
+                        self.plant.set_command(rid, *out.cmd)  # held when no new command came
+                self.plant.advance()
+            if self.stop.is_set():
+                return False
+            prev_poses = dict(self.plant.poses)
+            sent_at = time.perf_counter()
+            self._publish_tick(k, k * dt)
+            now_m = time.monotonic()
+            if now_m - last_stats > 1.0:
+                self._publish_stats(final=False, complete=False)
+                last_stats = now_m
+        return True
+
+    def _drain_realtime(self, timeout: float, latest, arrived_k: dict[str, int], sent_at: float) -> None:
+        """Take every queued message; wait up to ``timeout`` s for the first one."""
+        try:
+            kind, payload = self.q.get(timeout=timeout) if timeout > 0 else self.q.get_nowait()
+        except queue.Empty:
+            return
+        while True:
+            if kind == "alive":
+                self._handle_alive(*payload)
+            else:
+                key, data, arrived_at = payload
+                m = self._decode_cmd(key, data)
+                if m is not None:
+                    rid = m["id"]
+                    if m["k"] > arrived_k.get(rid, -1):
+                        arrived_k[rid] = m["k"]
+                        self.expected.add(rid)
+                        latest[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
+                        self.cmd_latency_ms.append((arrived_at - sent_at) * 1e3)
+                    else:
+                        self.counters["dropped_stale"] += 1
+            try:
+                kind, payload = self.q.get_nowait()
+            except queue.Empty:
+                return
+
+    def _publish_stats(self, final: bool, complete: bool) -> None:
+        counters = dict(self.counters, final=final, complete=complete, clock=self.clock)
+        if self.clock == "realtime":
+            n = max(1, self.counters["ticks"] * max(1, len(self.ids)))
+            counters["deadline_miss_rate"] = self.counters["deadline_misses"] / n
+            counters["tick_jitter_ms"] = _percentiles(self.tick_jitter_ms)
+            counters["cmd_latency_ms"] = _percentiles(self.cmd_latency_ms)
+        try:
+            self._pub_stats.put(
+                messages.encode({"v": messages.SCHEMA_VERSION, "kind": "stats", "id": "plant",
+                                 "counters": counters})
+            )
+        except Exception:  # best effort while shutting down
+            pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="swarmrt plant", description="Run the simulated plant on Zenoh.")
+    add_common_args(p)
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--start-timeout", type=float, default=30.0)
+    ns = p.parse_args(argv)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    watch_parent(stop)
+    topo = load_topology(ns.topology, ns.overrides)
+    proc = PlantProcess(topo, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
+                        ns.start_timeout, stop)
+    return proc.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""What every swarmrt child process shares: parent-death handling, clean stop, common flags.
+
+Pitfalls handled here (measured with eclipse-zenoh 1.10.2):
+
+* a process holding a callback subscriber hangs at interpreter exit unless ``session.close()``
+  runs first — :class:`SessionScope` closes it in ``finally``;
+* Python's default SIGTERM skips cleanup — :func:`install_stop_handlers` turns SIGTERM/SIGINT
+  into a :class:`threading.Event`;
+* a child must not outlive ``swarmrt up``, even when ``up`` is SIGKILLed — :func:`watch_parent`
+  sets ``PR_SET_PDEATHSIG`` (Linux) and a watchdog thread that polls the parent pid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from swarmrt.runtime.zconfig import ZenohOptions
+
+PARENT_ENV = "SWARMRT_PARENT_PID"
+PR_SET_PDEATHSIG = 1
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGTERM and SIGINT set ``stop`` instead of killing the interpreter mid-cleanup."""
+
+    def handler(signum, frame):  # noqa: ARG001
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def watch_parent(stop: threading.Event) -> None:
+    """Stop this process when the parent named in ``$SWARMRT_PARENT_PID`` goes away."""
+    raw = os.environ.get(PARENT_ENV)
+    if not raw:
+        return
+    parent = int(raw)
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        stop.set()
+        return
+
+    def poll() -> None:
+        while not stop.wait(0.5):
+            if os.getppid() != parent:
+                stop.set()
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+
+    threading.Thread(target=poll, name="parent-watch", daemon=True).start()
+
+
+def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> None:
+    p.add_argument("--zmode", choices=["client", "peer", "router"], default=default_mode)
+    p.add_argument("--connect", action="append", default=[])
+    p.add_argument("--listen", action="append", default=[])
+    p.add_argument("--zenoh-config", type=Path, default=None)
+
+
+def zenoh_options(ns: argparse.Namespace) -> ZenohOptions:
+    return ZenohOptions(
+        mode=ns.zmode,
+        connect=tuple(ns.connect),
+        listen=tuple(ns.listen),
+        config_file=ns.zenoh_config,
+    )
+
+
+def add_common_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("topology", type=Path)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--set", dest="overrides", action="append", default=[])
+    add_zenoh_args(p)

@@ -1,0 +1,260 @@
+"""A robot process: one agent, on Zenoh.
+
+It subscribes to exactly what the robot may hear — its own pose from the plant and the estimate
+keys of its in-neighbours (a follower not pinned to the leader never subscribes to the leader's
+keys) — and publishes its estimate and its command. All Zenoh callbacks only enqueue; the main
+thread decodes, feeds the :class:`~swarmrt.node.RobotNode` and steps the agent, so the agent
+code is the same single-threaded code that runs in the in-process simulator.
+
+Lockstep: on ``pose(k)`` the robot waits until every expected in-neighbour's message of tick
+k−1 has arrived, then steps. A neighbour whose liveliness token disappears is no longer
+expected (and what it said is forgotten) until it speaks again. Real time: the robot steps as
+soon as ``pose(k)`` arrives, with the latest messages delivered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import queue
+import sys
+import threading
+import time
+from typing import Any
+
+from swarmrt import keys, messages
+from swarmrt.agent import make_agent
+from swarmrt.messages import BadMessage
+from swarmrt.node import LinkFilter, RobotNode
+from swarmrt.runtime.proc import (
+    add_common_args,
+    install_stop_handlers,
+    watch_parent,
+    zenoh_options,
+)
+from swarmrt.runtime.zconfig import ZenohOptions, open_session
+from swarmrt.topology import Topology, load_topology
+
+STATS_EVERY_S = 1.0
+LINGER_S = 0.05
+
+
+class RobotProcess:
+    def __init__(
+        self,
+        topology: Topology,
+        robot_id: str,
+        run_id: str,
+        zopts: ZenohOptions,
+        clock: str = "lockstep",
+        link_filter: LinkFilter | None = None,
+        stop: threading.Event | None = None,
+    ):
+        self.topology = topology
+        self.id = robot_id
+        self.run_id = keys.check_run_id(run_id)
+        self.zopts = zopts
+        self.clock = clock
+        self.stop = stop or threading.Event()
+        spec = topology.robot(robot_id)
+        nbrs = topology.in_neighbours()[robot_id]
+        self.node = RobotNode(make_agent(spec, topology), robot_id, nbrs, link_filter)
+        self.expected: dict[str, bool] = dict.fromkeys(nbrs, True)
+        self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.counters: dict[str, Any] = {
+            "pid": os.getpid(),
+            "sent": 0,
+            "received": 0,
+            "dropped_bad": 0,
+            "dropped_stale": 0,
+            "ticks": 0,
+        }
+        self._pending_pose: tuple[int, float, tuple[float, float, float]] | None = None
+        self._last_k = -1
+        self._started = False
+
+    def subscriptions(self) -> list[str]:
+        """Every key expression this robot subscribes to (liveliness keys included)."""
+        run, rid = self.run_id, self.id
+        subs = [keys.pose(run, rid)]
+        for j in self.node.in_neighbours:
+            subs += [keys.estimate(run, j), keys.alive(run, j)]
+        return [*subs, keys.control(run)]
+
+    # -- callbacks: enqueue only ---------------------------------------------------------------
+
+    def _on_pose(self, sample) -> None:
+        self.q.put(("pose", sample.payload.to_bytes()))
+
+    def _on_estimate(self, sample) -> None:
+        self.q.put(("est", (str(sample.key_expr), sample.payload.to_bytes())))
+
+    def _on_alive(self, sample) -> None:
+        self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
+
+    def _on_control(self, sample) -> None:
+        self.q.put(("control", sample.payload.to_bytes()))
+
+    # -- main loop -------------------------------------------------------------------------------
+
+    def run(self) -> int:
+        import zenoh
+
+        session = open_session(self.zopts)
+        try:
+            run, rid = self.run_id, self.id
+            subs = []
+            for key in self.subscriptions():
+                if key == keys.pose(run, rid):
+                    subs.append(session.declare_subscriber(key, self._on_pose))
+                elif key == keys.control(run):
+                    subs.append(session.declare_subscriber(key, self._on_control))
+                elif key.endswith("/estimate"):
+                    subs.append(session.declare_subscriber(key, self._on_estimate))
+                else:
+                    subs.append(session.liveliness().declare_subscriber(key, self._on_alive))
+            self._pub_est = session.declare_publisher(keys.estimate(run, rid))
+            self._pub_cmd = session.declare_publisher(keys.cmd(run, rid))
+            self._pub_stats = session.declare_publisher(keys.stats(run, rid))
+            self._delete = zenoh.SampleKind.DELETE
+            token = session.liveliness().declare_token(keys.alive(run, rid))
+            try:
+                self._loop()
+            finally:
+                self._publish_stats(final=True)
+                time.sleep(LINGER_S)  # let the final counters leave before the session closes
+                token.undeclare()
+                for s in subs:
+                    s.undeclare()
+        finally:
+            session.close()
+        return 0
+
+    def _loop(self) -> None:
+        next_stats = time.monotonic() + STATS_EVERY_S
+        q = self.q
+        while not self.stop.is_set():
+            try:
+                kind, payload = q.get(timeout=0.2)
+            except queue.Empty:
+                kind = ""
+            if kind == "pose":
+                self._handle_pose(payload)
+            elif kind == "est":
+                self._handle_estimate(*payload)
+            elif kind == "alive":
+                self._handle_alive(*payload)
+            elif kind == "control":
+                if self._handle_control(payload):
+                    return
+            self._try_step()
+            now = time.monotonic()
+            if now >= next_stats:
+                self._publish_stats(final=False)
+                next_stats = now + STATS_EVERY_S
+
+    def _handle_pose(self, payload: bytes) -> None:
+        try:
+            m = messages.decode(payload, "pose")
+        except BadMessage:
+            self.counters["dropped_bad"] += 1
+            return
+        if m["id"] != self.id or m["k"] <= self._last_k:
+            self.counters["dropped_stale"] += 1
+            return
+        self.counters["received"] += 1
+        self._pending_pose = (m["k"], m["t"], m["pose"])
+
+    def _handle_estimate(self, key: str, payload: bytes) -> None:
+        try:
+            m = messages.decode(payload, "estimate")
+        except BadMessage:
+            self.counters["dropped_bad"] += 1
+            return
+        src = keys.robot_of(key)
+        if m["id"] != src:  # a valid message on the wrong key
+            self.counters["dropped_bad"] += 1
+            return
+        self.counters["received"] += 1
+        if self.node.receive(src, m["k"], m["z"]):
+            self.expected[src] = True
+
+    def _handle_alive(self, src: str, kind) -> None:
+        if kind == self._delete:
+            self.expected[src] = False
+            self.node.forget(src)
+
+    def _handle_control(self, payload: bytes) -> bool:
+        try:
+            m = messages.decode(payload, "event")
+        except BadMessage:
+            self.counters["dropped_bad"] += 1
+            return False
+        return m["what"] == "stop"
+
+    def _try_step(self) -> None:
+        pend = self._pending_pose
+        if pend is None:
+            return
+        k, t, pose = pend
+        first = not self._started
+        if first:
+            # tick −1: every robot publishes its initial message when the run starts (a robot
+            # that joins late publishes it as tick k−1 of the first tick it sees)
+            self._started = True
+            z0 = self.node.agent.initial_message(pose)
+            self._pub_est.put(messages.estimate(self.id, k - 1, z0))
+            self.counters["sent"] += 1
+        # a late joiner cannot wait for messages of k−1: they were sent before it subscribed
+        if self.clock == "lockstep" and not (first and k > 0):
+            expected = [j for j, e in self.expected.items() if e]
+            if self.node.missing(k, expected):
+                return
+        out = self.node.step(k, t, pose)
+        self._pending_pose = None
+        self._last_k = k
+        self._pub_est.put(messages.estimate(self.id, k, out.publish))
+        self._pub_cmd.put(messages.cmd(self.id, k, out.cmd, out.diag))
+        self.counters["sent"] += 2
+        self.counters["ticks"] += 1
+
+    def _publish_stats(self, final: bool) -> None:
+        links = {
+            f"{src}->{self.id}": {
+                "arrived": c.arrived,
+                "delivered": c.delivered,
+                "dropped": c.dropped,
+                "delayed": c.delayed,
+            }
+            for src, c in self.node.links.items()
+        }
+        counters = dict(self.counters, links=links, final=final)
+        try:
+            self._pub_stats.put(
+                messages.encode(
+                    {"v": messages.SCHEMA_VERSION, "kind": "stats", "id": self.id, "counters": counters}
+                )
+            )
+        except Exception as exc:  # the session may already be closing; stats are best effort
+            print(f"{self.id}: stats not published: {exc!r}", file=sys.stderr, flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="swarmrt agent", description="Run one robot's agent on Zenoh.")
+    add_common_args(p)
+    p.add_argument("--robot", required=True)
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    ns = p.parse_args(argv)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    watch_parent(stop)
+    topo = load_topology(ns.topology, ns.overrides)
+    if ns.robot not in topo.robot_ids:
+        print(f"error: robot {ns.robot!r} is not in {ns.topology}", file=sys.stderr)
+        return 2
+    proc = RobotProcess(topo, ns.robot, ns.run_id, zenoh_options(ns), ns.clock, stop=stop)
+    return proc.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,189 @@
+"""The supervisor process: owns the run on the bus.
+
+It watches every process's liveliness token, collects their counters, announces the end of the
+run to the robots, and writes ``summary.json`` from the plant's record and the counters. It
+publishes an ``event`` for every process that appears or disappears.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from swarmrt import keys, messages
+from swarmrt.messages import BadMessage
+from swarmrt.recorder import TIMESERIES
+from swarmrt.run import SUMMARY, build_summary, write_json_atomic
+from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
+from swarmrt.runtime.zconfig import ZenohOptions, open_session
+from swarmrt.topology import Topology, load_topology
+
+FINAL_STATS_WAIT_S = 1.5
+
+
+class SupervisorProcess:
+    def __init__(
+        self,
+        topology: Topology,
+        topology_path: Path | None,
+        run_id: str,
+        run_dir: Path,
+        zopts: ZenohOptions,
+        clock: str = "lockstep",
+        stop: threading.Event | None = None,
+    ):
+        self.topology = topology
+        self.topology_path = topology_path
+        self.run_id = keys.check_run_id(run_id)
+        self.run_dir = Path(run_dir)
+        self.zopts = zopts
+        self.clock = clock
+        self.stop = stop or threading.Event()
+        self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.stats: dict[str, dict[str, Any]] = {}
+        self.alive: set[str] = set()
+        self.events: list[dict[str, Any]] = []
+        self.counters = {"pid": os.getpid(), "dropped_bad": 0}
+        self.first_tick_at: float | None = None
+        self.last_t = 0.0
+
+    def _on(self, kind: str):
+        def cb(sample) -> None:
+            self.q.put((kind, (str(sample.key_expr), sample.payload.to_bytes(), sample.kind)))
+
+        return cb
+
+    def run(self) -> int:
+        import zenoh
+
+        delete = zenoh.SampleKind.DELETE
+        session = open_session(self.zopts)
+        try:
+            run = self.run_id
+            subs = [
+                session.liveliness().declare_subscriber(keys.all_alive(run), self._on("alive"), history=True),
+                session.declare_subscriber(keys.all_stats(run), self._on("stats")),
+                session.declare_subscriber(keys.event(run), self._on("event")),
+                session.declare_subscriber(keys.clock(run), self._on("clock")),
+            ]
+            pub_control = session.declare_publisher(keys.control(run))
+            pub_event = session.declare_publisher(keys.event(run))
+            token = session.liveliness().declare_token(keys.alive(run, "supervisor"))
+            end: dict[str, Any] | None = None
+            try:
+                end = self._loop(delete, pub_event)
+                pub_control.put(self._event_bytes("stop", None, {}))
+                self._collect_final_stats(delete)
+                self._write_summary(end)
+            finally:
+                token.undeclare()
+                for s in subs:
+                    s.undeclare()
+        finally:
+            session.close()
+        return 0
+
+    def _event_bytes(self, what: str, robot: str | None, detail: dict) -> bytes:
+        return messages.encode({"v": messages.SCHEMA_VERSION, "kind": "event", "t": self.last_t,
+                                "what": what, "robot": robot, "detail": detail})
+
+    def _handle(self, kind: str, key: str, payload: bytes, sample_kind, delete, pub_event) -> dict | None:
+        if kind == "alive":
+            proc = keys.last_chunk(key)
+            if sample_kind == delete:
+                self.alive.discard(proc)
+                ev = {"t": self.last_t, "what": "process_lost", "robot": proc}
+            else:
+                self.alive.add(proc)
+                ev = {"t": self.last_t, "what": "process_up", "robot": proc}
+            self.events.append(ev)
+            if pub_event is not None:
+                pub_event.put(self._event_bytes(ev["what"], proc, {}))
+            return None
+        try:
+            m = messages.decode(payload)
+        except BadMessage:
+            self.counters["dropped_bad"] += 1
+            return None
+        if kind == "stats" and m["kind"] == "stats":
+            self.stats[m["id"]] = m["counters"]
+        elif kind == "clock" and m["kind"] == "clock":
+            if self.first_tick_at is None:
+                self.first_tick_at = time.perf_counter()
+            self.last_t = m["t"]
+        elif kind == "event" and m["kind"] == "event" and m["what"] == "run_end":
+            return m
+        return None
+
+    def _loop(self, delete, pub_event) -> dict | None:
+        while not self.stop.is_set():
+            try:
+                kind, (key, payload, sk) = self.q.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            end = self._handle(kind, key, payload, sk, delete, pub_event)
+            if end is not None:
+                self.end_at = time.perf_counter()
+                return end
+        self.end_at = time.perf_counter()
+        return None
+
+    def _collect_final_stats(self, delete) -> None:
+        deadline = time.monotonic() + FINAL_STATS_WAIT_S
+        robots = set(self.topology.robot_ids)
+        while time.monotonic() < deadline:
+            waiting = [r for r in robots & self.alive if not self.stats.get(r, {}).get("final")]
+            if not waiting:
+                return
+            try:
+                kind, (key, payload, sk) = self.q.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._handle(kind, key, payload, sk, delete, None)
+
+    def _write_summary(self, end: dict | None) -> None:
+        if not (self.run_dir / TIMESERIES).exists():
+            return
+        complete = bool(end and end["detail"].get("complete"))
+        wall = (self.end_at - self.first_tick_at) if self.first_tick_at else None
+        plant = self.stats.get("plant", {})
+        extra: dict[str, Any] = {
+            "run_id": self.run_id,
+            "processes": {k: v for k, v in sorted(self.stats.items())},
+            "pids": {r: self.stats.get(r, {}).get("pid") for r in self.topology.robot_ids},
+            "events": self.events,
+        }
+        if self.clock == "realtime":
+            extra["realtime"] = {
+                "deadline_misses": plant.get("deadline_misses"),
+                "deadline_miss_rate": plant.get("deadline_miss_rate"),
+                "tick_jitter_ms": plant.get("tick_jitter_ms"),
+                "cmd_latency_ms": plant.get("cmd_latency_ms"),
+            }
+        summary = build_summary(self.run_dir, self.topology, self.topology_path, mode="up",
+                                clock=self.clock, wall_time_s=wall, complete=complete, extra=extra)
+        write_json_atomic(self.run_dir / SUMMARY, summary)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="swarmrt supervisor", description="Supervise a swarm run on Zenoh.")
+    add_common_args(p)
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    ns = p.parse_args(argv)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    watch_parent(stop)
+    topo = load_topology(ns.topology, ns.overrides)
+    proc = SupervisorProcess(topo, ns.topology, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock, stop)
+    return proc.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

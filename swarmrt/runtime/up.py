@@ -1,0 +1,291 @@
+"""``swarmrt up``: the local composition of router, supervisor, plant and one process per robot.
+
+Children are started with :mod:`subprocess` (never ``fork`` after Zenoh is open), share one
+process group, carry ``$SWARMRT_PARENT_PID`` so that they stop when this process dies (even by
+SIGKILL: parent-death signal plus a watchdog), and write their output to ``<run>/logs/``.
+
+Shutdown: at the end of the run the plant announces ``run_end``, the supervisor tells the robots
+to stop, gathers their final counters and writes ``summary.json``. On SIGINT/SIGTERM the plant
+is stopped first (so the record ends cleanly), then the same path runs, marked incomplete;
+whatever has not exited after a grace period is killed. A robot that dies unexpectedly ends the
+run with an error naming it and how it died (exit code or signal).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from swarmrt.run import SUMMARY
+from swarmrt.runtime.proc import PARENT_ENV
+from swarmrt.runtime.zconfig import ZenohOptions, free_port
+from swarmrt.topology import Topology
+
+STOP_GRACE_S = 2.5
+READY_TIMEOUT_S = 15.0
+
+Progress = Callable[[float, float], None]
+
+
+class UpError(RuntimeError):
+    """The run could not start or ended abnormally; the message is for the user."""
+
+
+@dataclass
+class UpOptions:
+    clock: str = "lockstep"
+    run_id: str | None = None
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    start_timeout: float = 30.0
+    overrides: tuple[str, ...] = ()
+
+
+@dataclass
+class Child:
+    name: str
+    role: str
+    argv: list[str]
+    proc: subprocess.Popen
+    log: Path
+
+
+@dataclass
+class UpResult:
+    run_dir: Path
+    run_id: str
+    summary: dict[str, Any] | None
+    pids: dict[str, int]
+    error: str | None = None
+
+
+def describe_exit(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with code {code}"
+
+
+class Launcher:
+    def __init__(self, topology: Topology, topology_path: Path, run_dir: Path, opts: UpOptions):
+        self.topology = topology
+        self.topology_path = Path(topology_path)
+        self.run_dir = Path(run_dir)
+        self.opts = opts
+        self.run_id = opts.run_id or f"{topology.name}-{uuid.uuid4().hex[:8]}".replace(".", "-")
+        self.children: dict[str, Child] = {}
+        self.pgid: int | None = None
+        self.stop = threading.Event()
+        (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
+
+    # -- spawning ------------------------------------------------------------------------------
+
+    def _spawn(self, name: str, role: str, module: str, args: list[str]) -> Child:
+        log = self.run_dir / "logs" / f"{name}.log"
+        env = dict(os.environ)
+        env[PARENT_ENV] = str(os.getpid())
+        env.setdefault("RUST_LOG", "error")
+        argv = [sys.executable, "-m", module, *args]
+        fh = log.open("ab")
+        try:
+            proc = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                env=env,
+                process_group=0 if self.pgid is None else self.pgid,
+            )
+        finally:
+            fh.close()
+        if self.pgid is None:
+            self.pgid = proc.pid
+        child = Child(name, role, argv, proc, log)
+        self.children[name] = child
+        return child
+
+    def _common(self, zopts: ZenohOptions) -> list[str]:
+        args = [str(self.topology_path), "--run-id", self.run_id, *zopts.as_args()]
+        for ov in self.opts.overrides:
+            args += ["--set", ov]
+        return args
+
+    def _wait_for_line(self, child: Child, line: str) -> None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if child.log.exists() and line in child.log.read_text(errors="replace"):
+                return
+            if child.proc.poll() is not None:
+                raise UpError(f"{child.name} {describe_exit(child.proc.returncode)} at start; "
+                              f"see {child.log}")
+            time.sleep(0.02)
+        raise UpError(f"{child.name} not ready after {READY_TIMEOUT_S:g} s; see {child.log}")
+
+    def start(self) -> ZenohOptions:
+        z = self.opts.zenoh
+        if not z.connect and z.config_file is None and z.mode == "client":
+            port = free_port()
+            endpoint = f"tcp/127.0.0.1:{port}"
+            router = self._spawn("router", "router", "swarmrt.runtime.router",
+                                 ["--listen", endpoint])
+            self._wait_for_line(router, "router ready")
+            z = ZenohOptions(mode="client", connect=(endpoint,), lease_ms=z.lease_ms)
+        clock = ["--clock", self.opts.clock]
+        run_dir = ["--run-dir", str(self.run_dir)]
+        self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",
+                    self._common(z) + run_dir + clock)
+        for rid in self.topology.robot_ids:
+            self._spawn(rid, "robot", "swarmrt.runtime.robot",
+                        self._common(z) + ["--robot", rid] + clock)
+        self._spawn("plant", "plant", "swarmrt.runtime.plant",
+                    self._common(z) + run_dir + clock
+                    + ["--start-timeout", str(self.opts.start_timeout)])
+        return z
+
+    # -- supervision ---------------------------------------------------------------------------
+
+    def _signal(self, names, sig) -> None:
+        for n in names:
+            c = self.children.get(n)
+            if c is not None and c.proc.poll() is None:
+                try:
+                    c.proc.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+
+    def watch(self, progress: Progress | None, session_opts: ZenohOptions) -> str | None:
+        """Block until the supervisor exits; return an error message or None."""
+        sup = self.children["supervisor"]
+        plant = self.children["plant"]
+        robots = [c for c in self.children.values() if c.role == "robot"]
+        error: str | None = None
+        stopping_since: float | None = None
+        clock_t = [0.0]
+        session = sub = None
+        if progress is not None:
+            session, sub = self._progress_session(session_opts, clock_t)
+        try:
+            while True:
+                if sup.proc.poll() is not None:
+                    break
+                if stopping_since is None:
+                    if self.stop.is_set():
+                        error = error or "interrupted"
+                        self._signal(["plant"], signal.SIGTERM)
+                        stopping_since = time.monotonic()
+                    else:
+                        for c in robots:
+                            if c.proc.poll() not in (None, 0):
+                                error = (f"robot {c.name} (pid {c.proc.pid}) "
+                                         f"{describe_exit(c.proc.returncode)}; see {c.log}")
+                                break
+                        if error is None and plant.proc.poll() not in (None, 0):
+                            error = f"plant {describe_exit(plant.proc.returncode)}; see {plant.log}"
+                        if error is not None:
+                            self._signal(["plant"], signal.SIGTERM)
+                            stopping_since = time.monotonic()
+                elif time.monotonic() - stopping_since > STOP_GRACE_S:
+                    self._signal(["supervisor"], signal.SIGTERM)
+                    if time.monotonic() - stopping_since > STOP_GRACE_S + 0.4:
+                        break
+                if progress is not None:
+                    progress(clock_t[0], self.topology.sim.duration)
+                time.sleep(0.05)
+        finally:
+            if sub is not None:
+                sub.undeclare()
+            if session is not None:
+                session.close()
+        return error
+
+    def _progress_session(self, zopts: ZenohOptions, clock_t: list[float]):
+        from swarmrt import keys, messages
+        from swarmrt.runtime.zconfig import open_session
+
+        session = open_session(zopts)
+
+        def on_clock(sample) -> None:
+            try:
+                clock_t[0] = messages.decode(sample.payload.to_bytes(), "clock")["t"]
+            except messages.BadMessage:
+                pass
+
+        return session, session.declare_subscriber(keys.clock(self.run_id), on_clock)
+
+    def shutdown(self) -> None:
+        """Stop every child still running: SIGTERM, a grace period, then SIGKILL to the group."""
+        order = [n for n, c in self.children.items() if c.role == "robot"] + ["plant", "supervisor"]
+        self._signal(order, signal.SIGTERM)
+        deadline = time.monotonic() + 1.5
+        for n in order:
+            c = self.children.get(n)
+            if c is None:
+                continue
+            try:
+                c.proc.wait(timeout=max(0.01, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        router = self.children.get("router")
+        if router is not None and router.proc.poll() is None:
+            router.proc.send_signal(signal.SIGTERM)
+            try:
+                router.proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
+        if self.pgid is not None:
+            try:
+                os.killpg(self.pgid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        for c in self.children.values():
+            try:
+                c.proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
+
+
+def run_up(
+    topology: Topology,
+    topology_path: Path,
+    run_dir: Path,
+    opts: UpOptions | None = None,
+    progress: Progress | None = None,
+) -> UpResult:
+    """Run ``topology`` as separate processes and wait for the summary."""
+    opts = opts or UpOptions()
+    launcher = Launcher(topology, topology_path, run_dir, opts)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda s, f: launcher.stop.set())
+    error: str | None = None
+    try:
+        zopts = launcher.start()
+        error = launcher.watch(progress, zopts)
+    except UpError as exc:
+        error = str(exc)
+    finally:
+        launcher.shutdown()
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+    summary = None
+    path = Path(run_dir) / SUMMARY
+    if path.exists():
+        summary = json.loads(path.read_text())
+    pids = {n: c.proc.pid for n, c in launcher.children.items()}
+    if summary is None and error is None:
+        error = f"the run ended without a summary; see {Path(run_dir) / 'logs'}"
+    return UpResult(run_dir=Path(run_dir), run_id=launcher.run_id, summary=summary, pids=pids, error=error)
