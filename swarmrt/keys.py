@@ -9,6 +9,7 @@
 ``swarmrt/<run>/stats/<proc>``         per-process counters (stats message)
 ``swarmrt/<run>/alive/<proc>``         liveliness token of every process (robot ids, ``plant``…)
 ``swarmrt/<run>/control``              supervisor → all: start/stop orders
+``swarmrt/<run>/topology``             queryable: the topology as run (JSON of ``model_dump``)
 =====================================  =========================================================
 
 A robot subscribes to its own pose and to the estimates of its in-neighbours only: a follower
@@ -83,6 +84,10 @@ def all_alive(run: str) -> str:
 
 def control(run: str) -> str:
     return f"{PREFIX}/{run}/control"
+
+
+def topology(run: str) -> str:
+    return f"{PREFIX}/{run}/topology"
 
 
 def last_chunk(key: str) -> str:
