@@ -14,13 +14,14 @@ One tick k:
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from swarmrt.agent import Output, make_agent
 from swarmrt.control.graph import out_neighbours
+from swarmrt.control.kinematics import Pose
 from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
@@ -28,6 +29,9 @@ from swarmrt.run import SUMMARY, build_summary, write_json_atomic
 from swarmrt.topology import Topology
 
 Progress = Callable[[int, int], None]
+#: ``on_tick(k, t, poses, outputs)`` after row k is recorded (the monitor's hook); the mappings
+#: are only valid during the call, and the callback must not change them
+OnTick = Callable[[int, float, Mapping[str, Pose], Mapping[str, Output]], None]
 
 
 @dataclass
@@ -44,6 +48,7 @@ def run_sim(
     link_filter: LinkFilter | None = None,
     progress: Progress | None = None,
     base_dir: Path | None = None,
+    on_tick: OnTick | None = None,
 ) -> SimResult:
     """Simulate ``topology`` in this process and write ``timeseries.csv`` + ``summary.json``."""
     run_dir = Path(run_dir)
@@ -72,6 +77,8 @@ def run_sim(
             for rid in ids:
                 step_out[rid] = nodes[rid].step(k, t, plant.poses[rid])
             recorder.write(k, plant.poses, step_out)
+            if on_tick is not None:
+                on_tick(k, t, plant.poses, step_out)
             for rid in ids:
                 pub = step_out[rid].publish
                 for dst in outs[rid]:
