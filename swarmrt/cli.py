@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.text import Text
 
 from swarmrt import __version__
 from swarmrt.topology import Topology, TopologyError, load_topology
@@ -35,7 +36,8 @@ SetOpt = Annotated[
 
 def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
     """Print a one-line error and return the Exit to raise."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    # a Text, not markup: messages quote user input, which may contain "[/]" or ":emoji:"
+    err_console.print(Text.assemble(("error:", "bold red"), " ", message), soft_wrap=True)
     return typer.Exit(code)
 
 
@@ -44,7 +46,7 @@ def load_or_exit(path: Path, overrides: list[str] | None = None, duration: float
     if duration is not None:
         ov.append(f"sim.duration={duration!r}")
     try:
-        return load_topology(path, ov)
+        return load_topology(path, ov, agents=True)
     except TopologyError as exc:
         raise fail(str(exc)) from None
 
@@ -70,6 +72,7 @@ def validate(topology: TopologyArg, set_: SetOpt = None) -> None:
         f"{topology}: ok — {len(topo.robots)} robots ({topo.leader_id} leads), "
         f"{len(topo.graph.edges)} edges, {topo.sim.duration:g} s at dt = {topo.sim.dt:g} s",
         highlight=False,
+        markup=False,
     )
 
 

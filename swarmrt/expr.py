@@ -24,6 +24,29 @@ def _sign(a: float) -> float:
     return float((a > 0) - (a < 0))
 
 
+def _floor(a: float) -> float:
+    """math.floor as a float: an int result would let ``**`` build unbounded integers."""
+    return float(math.floor(a))
+
+
+def _ceil(a: float) -> float:
+    return float(math.ceil(a))
+
+
+def _pow(a: float, b: float) -> float:
+    """``a ** b`` on reals: a negative base to a fractional power is a domain error, not complex."""
+    r = a**b
+    if isinstance(r, complex):
+        raise ValueError(f"negative base to a fractional power (({a!r}) ** {b!r})")
+    return r
+
+
+def _show(text: str, limit: int = 60) -> str:
+    """``text`` repr'd for a message (one line), cut to ``limit`` characters."""
+    r = repr(text)
+    return r if len(r) <= limit else r[: limit - 2] + "…" + r[-1]
+
+
 FUNCTIONS: dict[str, Callable[..., float]] = {
     "sin": math.sin,
     "cos": math.cos,
@@ -39,8 +62,8 @@ FUNCTIONS: dict[str, Callable[..., float]] = {
     "log": math.log,
     "sqrt": math.sqrt,
     "abs": abs,
-    "floor": math.floor,
-    "ceil": math.ceil,
+    "floor": _floor,
+    "ceil": _ceil,
     "min": min,
     "max": max,
     "sign": _sign,
@@ -52,7 +75,7 @@ _BINOPS: dict[type, Callable[[float, float], float]] = {
     ast.Sub: operator.sub,
     ast.Mult: operator.mul,
     ast.Div: operator.truediv,
-    ast.Pow: operator.pow,
+    ast.Pow: _pow,
     ast.Mod: operator.mod,
 }
 _UNOPS: dict[type, Callable[[float], float]] = {ast.USub: operator.neg, ast.UAdd: operator.pos}
@@ -69,16 +92,16 @@ def compile_expr(text: str) -> Expr:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         col = f" at column {exc.offset}" if exc.offset else ""
-        raise ExprError(f"does not parse{col}: {text!r}") from None
+        raise ExprError(f"does not parse{col}: {_show(text)}") from None
     fn = _build(tree.body)
     try:  # a probe at t = 0 catches e.g. a call with the wrong number of arguments
         value = fn(0.0)
     except (ValueError, ZeroDivisionError, OverflowError):
         value = 0.0  # a domain error at one t is the user's right (log(t) at 0); checked later
     except TypeError as exc:
-        raise ExprError(f"bad call in {text!r}: {exc}") from None
+        raise ExprError(f"bad call in {_show(text)}: {exc}") from None
     if not isinstance(value, int | float):
-        raise ExprError(f"{text!r} does not evaluate to a number")
+        raise ExprError(f"{_show(text)} does not evaluate to a number")
     return fn
 
 
@@ -104,9 +127,17 @@ def _build(node: ast.AST) -> Expr:
         a = _build(node.operand)
         return lambda t: uop(a(t))
     if isinstance(node, ast.Call):
-        if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
-            name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
-            raise ExprError(f"unknown function {name!r}; allowed: {', '.join(sorted(FUNCTIONS))}")
+        if isinstance(node.func, ast.Attribute):
+            attr = node.func.attr
+            hint = f"write {attr}(…)" if attr in FUNCTIONS else "use only the named math functions"
+            raise ExprError(f"attribute access {_show(ast.unparse(node.func))} is not allowed; "
+                            f"{hint}")
+        if not isinstance(node.func, ast.Name):
+            raise ExprError(f"{_show(ast.unparse(node.func))} cannot be called; "
+                            "only the named math functions can")
+        if node.func.id not in FUNCTIONS:
+            raise ExprError(f"unknown function {node.func.id!r}; "
+                            f"allowed: {', '.join(sorted(FUNCTIONS))}")
         if node.keywords:
             raise ExprError("keyword arguments are not allowed")
         f = FUNCTIONS[node.func.id]
@@ -115,4 +146,4 @@ def _build(node: ast.AST) -> Expr:
             (a0,) = args
             return lambda t: f(a0(t))
         return lambda t: f(*(a(t) for a in args))
-    raise ExprError(f"{ast.unparse(node)!r} is not allowed (only arithmetic on t and numbers)")
+    raise ExprError(f"{_show(ast.unparse(node))} is not allowed (only arithmetic on t and numbers)")

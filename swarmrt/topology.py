@@ -15,7 +15,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator
 
 from swarmrt.control import graph as graphs
 from swarmrt.control.estimator import EstimatorGains
@@ -26,8 +26,10 @@ from swarmrt.expr import ExprError, compile_expr
 ROBOT_ID = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 EDGE = re.compile(r"^\s*([^\s\->]+)\s*->\s*([^\s\->]+)\s*$")
 
-NonNeg = Annotated[float, Field(ge=0.0)]
-Pos = Annotated[float, Field(gt=0.0)]
+# Numbers are strict: TOML ints and floats are accepted, strings ("5") and booleans are not.
+Real = Annotated[float, Strict()]
+NonNeg = Annotated[float, Strict(), Field(ge=0.0)]
+Pos = Annotated[float, Strict(), Field(gt=0.0)]
 
 
 class TopologyError(ValueError):
@@ -42,7 +44,8 @@ class TopologyError(ValueError):
 
     def line(self) -> str:
         loc = f"{self.path}: {self.where}: " if self.where else f"{self.path}: "
-        return loc + self.problem + (f" — fix: {self.fix}" if self.fix else "")
+        text = loc + self.problem + (f" — fix: {self.fix}" if self.fix else "")
+        return " ".join(text.splitlines())  # one line, whatever the parts contain
 
 
 class _Strict(BaseModel):
@@ -52,22 +55,22 @@ class _Strict(BaseModel):
 class SimSection(_Strict):
     """``[sim]``: sampling time Ts [s], run length [s], seed, and the plant's integrator."""
 
-    dt: Annotated[float, Field(gt=0.0, le=1.0)] = 0.01
-    duration: Annotated[float, Field(gt=0.0, le=86400.0)] = 60.0
-    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    dt: Annotated[float, Strict(), Field(gt=0.0, le=1.0)] = 0.01
+    duration: Annotated[float, Strict(), Field(gt=0.0, le=86400.0)] = 60.0
+    seed: Annotated[int, Strict(), Field(ge=0, lt=2**63)] = 0
     integrator: Literal["euler", "arc"] = "euler"
 
 
 class ReferenceSection(_Strict):
     """``[reference]``: start pose and either expressions of t (shape = "expr") or a named shape."""
 
-    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start: tuple[Real, Real, Real] = (0.0, 0.0, 0.0)
     shape: Literal["expr", "line", "circle", "sinusoid", "figure-eight"] = "expr"
-    v: str | float | None = None
-    omega: str | float | None = None
-    speed: Annotated[float, Field(gt=0.0)] | None = None
+    v: str | Real | None = None
+    omega: str | Real | None = None
+    speed: Pos | None = None
     radius: Pos | None = None
-    amplitude: float | None = None
+    amplitude: Real | None = None
     frequency: Pos | None = None
     size: Pos | None = None
     period: Pos | None = None
@@ -96,7 +99,7 @@ class EstimatorSection(_Strict):
     mu2: NonNeg = 2.0
     mu3: NonNeg = 2.0
     mu4: NonNeg = 2.0
-    gamma_on_neighbours: bool = True
+    gamma_on_neighbours: Annotated[bool, Strict()] = True
     init: Literal["self", "zero"] = "self"
 
     def gains(self) -> EstimatorGains:
@@ -137,8 +140,8 @@ class RobotSpec(_Strict):
 
     id: str
     role: Literal["leader", "follower"]
-    pose: tuple[float, float, float]
-    offset: tuple[float, float] = (0.0, 0.0)
+    pose: tuple[Real, Real, Real]
+    offset: tuple[Real, Real] = (0.0, 0.0)
     agent: str | None = None
 
     @field_validator("id")
@@ -168,7 +171,7 @@ class PaperSection(_Strict):
     """``[paper]``: the paper's printed figures for this scenario, shown beside ours."""
 
     source: str = ""
-    rmse: dict[str, float] = Field(default_factory=dict)
+    rmse: dict[str, Real] = Field(default_factory=dict)
 
 
 class Topology(_Strict):
@@ -238,8 +241,18 @@ def parse_edge(text: str) -> tuple[str, str]:
 # loading
 
 
-def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
-    """Read, override (``KEY=VALUE`` strings, see :func:`apply_override`) and validate a file."""
+def load_topology(
+    path: str | Path,
+    overrides: Sequence[str] = (),
+    *,
+    agents: bool = False,
+) -> Topology:
+    """Read, override (``KEY=VALUE`` strings, see :func:`apply_override`) and validate a file.
+
+    ``agents``: also resolve every robot's agent (:func:`check_agents`; imports ``file.py:Class``
+    agents, relative to the file's folder).
+
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -247,12 +260,35 @@ def load_topology(path: str | Path, overrides: Sequence[str] = ()) -> Topology:
         raise TopologyError(p, "", "file not found", "check the path") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise TopologyError(p, "", f"cannot read the file ({exc})", "") from None
-    return parse_topology(text, p, overrides)
+    topo = parse_topology(text, p, overrides)
+    if agents:
+        check_agents(topo, p, text, p.parent)
+    return topo
+
+
+#: tomllib's message (start) → how to fix it
+_TOML_FIXES = (
+    ("Cannot declare", "a [table] may appear only once: merge the two (robots are [[robots]])"),
+    ("Cannot overwrite a value", "a key is set twice in the same table: keep one"),
+    ("Cannot mutate", "a table is defined twice (inline and as [table]): keep one"),
+    ("Unclosed array", "close the array with ']' (it opens on this line or above)"),
+    ("Unclosed inline table", "close the inline table with '}' on the same line"),
+    ("Unterminated string", "close the string with the same quote on the same line"),
+    ("Invalid value", 'quote strings (shape = "expr"); write numbers as 0.5, not .5'),
+    ("Expected '=' after a key", "write key = value"),
+    ("Invalid initial character for a key part", "keys are bare words (A-Z a-z 0-9 _ -) or quoted"),
+    ("Expected ']' at the end of a table", "write the header as [name]"),
+    ("Expected ']]' at the end of an array", "write the header as [[robots]]"),
+    ("Invalid statement", "each line is key = value, a [table] header or a # comment"),
+)
 
 
 def parse_topology(
-    text: str, path: str | Path | None = None, overrides: Sequence[str] = ()
+    text: str,
+    path: str | Path | None = None,
+    overrides: Sequence[str] = (),
 ) -> Topology:
+    """Parse TOML ``text``, apply ``overrides`` and validate (``path`` names it in messages)."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -260,10 +296,18 @@ def parse_topology(
         m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
         where = f"line {m.group(1)}, column {m.group(2)}" if m else ""
         problem = re.sub(r"\s*\(at line \d+, column \d+\)", "", msg)
-        raise TopologyError(path, where, f"TOML syntax error: {problem}", "fix the TOML syntax")
+        fix = next((f for start, f in _TOML_FIXES if problem.startswith(start)),
+                   "fix the TOML syntax (https://toml.io)")
+        raise TopologyError(path, where, f"TOML syntax error: {problem}", fix) from None
+    except RecursionError:
+        raise TopologyError(path, "", "TOML syntax error: arrays or tables nested too deeply",
+                            "nest at most a few levels") from None
+    except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
+        raise TopologyError(path, "", f"TOML value cannot be read: {exc}".split(";")[0],
+                            "use numbers of ordinary size") from None
     for ov in overrides:
         apply_override(raw, ov, path)
-    return validate_raw(raw, path, text)
+    return validate_raw(raw, path, text, overrides)
 
 
 def apply_override(raw: dict, assignment: str, path: str | Path | None = None) -> None:
@@ -275,10 +319,11 @@ def apply_override(raw: dict, assignment: str, path: str | Path | None = None) -
     key, sep, value = assignment.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise TopologyError(path, f"--set {assignment}", "expected KEY=VALUE", "e.g. --set sim.dt=0.02")
+        raise TopologyError(path, f"--set {assignment}", "expected KEY=VALUE",
+                            "e.g. --set sim.dt=0.02")
     try:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (ValueError, RecursionError):  # not a TOML value: taken as a string
         parsed = value.strip()
     parts = key.split(".")
     node: Any = raw
@@ -288,15 +333,18 @@ def apply_override(raw: dict, assignment: str, path: str | Path | None = None) -
             if not match:
                 ids = [r.get("id") for r in node if isinstance(r, dict)]
                 raise TopologyError(
-                    path, f"--set {key}", f"no robot with id {part!r}", _did_you_mean(part, ids)
+                    path, f"--set {key}", f"no robot with id {part!r}",
+                    _did_you_mean(part, ids) or f"known robots: {', '.join(map(str, ids))}",
                 )
             node = match[0]
         elif isinstance(node, dict):
             node = node.setdefault(part, [] if part == "robots" else {})
         else:
-            raise TopologyError(path, f"--set {key}", f"{'.'.join(parts[: n + 1])} is not a table")
+            raise TopologyError(path, f"--set {key}", f"{'.'.join(parts[: n + 1])} is not a table",
+                                "address a key inside a table, e.g. --set sim.dt=0.02")
     if not isinstance(node, dict):
-        raise TopologyError(path, f"--set {key}", f"{'.'.join(parts[:-1])} is not a table")
+        raise TopologyError(path, f"--set {key}", f"{'.'.join(parts[:-1])} is not a table",
+                            "robots are addressed by id, e.g. --set robots.R1.pose=[0,0,1]")
     node[parts[-1]] = parsed
 
 
@@ -305,31 +353,129 @@ def _did_you_mean(word: str, options: Iterable[Any]) -> str:
     return f"did you mean {close[0]!r}?" if close else ""
 
 
-def _find_line(text: str | None, key: str) -> int | None:
-    if not text:
+# --- where an error is: tomllib keeps no positions, so the text is scanned for key paths ---
+
+_KEY_PART = r"""(?:[A-Za-z0-9_-]+|"(?:[^"\\\n]|\\.)*"|'[^'\n]*')"""
+_DOTTED = rf"{_KEY_PART}(?:[ \t]*\.[ \t]*{_KEY_PART})*"
+_HEADER_RE = re.compile(rf"^[ \t]*(\[\[?)[ \t]*({_DOTTED})[ \t]*\]\]?[ \t]*(?:#.*)?$")
+_KEYLINE_RE = re.compile(rf"^[ \t]*({_DOTTED})[ \t]*=")
+_PART_RE = re.compile(_KEY_PART)
+KeyPath = tuple[str | int, ...]
+
+
+def _key_parts(dotted: str) -> list[str]:
+    return [p[1:-1] if p[0] in "\"'" else p for p in _PART_RE.findall(dotted)]
+
+
+def _statements(text: str) -> list[tuple[KeyPath, int]]:
+    """(key path, line) of every table header and ``key =`` line, e.g. (("robots", 1, "pose"), 19).
+
+    ``[[robots]]`` headers are counted, so the n-th one is ("robots", n). Lines inside multi-line
+    strings are skipped; a line inside a multi-line array never looks like ``key =`` or a header.
+    """
+    out: list[tuple[KeyPath, int]] = []
+    header: KeyPath = ()
+    arrays: dict[KeyPath, int] = {}
+    open_ml = ""
+    for n, line in enumerate(text.split("\n"), 1):
+        if open_ml:
+            if line.count(open_ml) % 2:
+                open_ml = ""
+            continue
+        m = _HEADER_RE.match(line)
+        if m:
+            names = _key_parts(m.group(2))
+            path: list[str | int] = []
+            for i, part in enumerate(names):
+                path.append(part)
+                key = tuple(path)
+                if i == len(names) - 1 and m.group(1) == "[[":
+                    arrays[key] = arrays.get(key, -1) + 1
+                    path.append(arrays[key])
+                elif key in arrays:
+                    path.append(arrays[key])
+            header = tuple(path)
+            out.append((header, n))
+            continue
+        m = _KEYLINE_RE.match(line)
+        if m:
+            out.append(((*header, *_key_parts(m.group(1))), n))
+            rest = line[m.end() :]
+            open_ml = next((q for q in ('"""', "'''") if rest.count(q) % 2), "")
+    return out
+
+
+def _line_of(text: str | None, loc: Sequence[str | int]) -> int | None:
+    """Line of the statement sharing the longest key-path prefix with ``loc`` (None: not found)."""
+    if not text or not loc:
         return None
-    pat = re.compile(rf"^\s*\"?{re.escape(key)}\"?\s*=", re.M)
-    m = pat.search(text)
-    if m is None:
-        pat = re.compile(rf"^\s*\[+\s*{re.escape(key)}\s*\]+", re.M)
-        m = pat.search(text)
-    return text.count("\n", 0, m.start()) + 1 if m else None
+    target = tuple(loc)
+    best, best_len = None, 0
+    for path, line in _statements(text):
+        k = 0
+        while k < min(len(path), len(target)) and path[k] == target[k]:
+            k += 1
+        if k > best_len:
+            best, best_len = line, k
+    return best
 
 
-def _loc_text(loc: Sequence[Any], raw: dict) -> str:
+def _clean_loc(loc: Sequence[Any], raw: Any, keep_last: bool) -> list[str | int]:
+    """A pydantic error location as a key path into ``raw``, without pydantic's own tags
+    (union members such as ``str``/``float``, ``function-after[…]``, ``[key]``).
+    ``keep_last``: the last part names a key absent from ``raw`` (a missing or unknown key)."""
+    out: list[str | int] = []
+    node: Any = raw
+    for n, part in enumerate(loc):
+        if isinstance(node, dict) and isinstance(part, str) and (
+            part in node or (keep_last and n == len(loc) - 1)
+        ):
+            out.append(part)
+            node = node.get(part)
+        elif isinstance(node, list) and isinstance(part, int):
+            out.append(part)
+            node = node[part] if 0 <= part < len(node) else None
+    return out
+
+
+def _loc_text(loc: Sequence[str | int], raw: Any) -> str:
+    """``robots[1] (id 'R1').pose`` for the key path ("robots", 1, "pose")."""
     out = ""
     node: Any = raw
     for part in loc:
         if isinstance(part, int):
-            rid = node[part].get("id") if isinstance(node, list) and isinstance(node[part], dict) else None
-            out += f"[{part}]" + (f" (id {rid!r})" if rid else "")
+            out += f"[{part}]"
+            node = node[part] if isinstance(node, list) and 0 <= part < len(node) else None
+            rid = node.get("id") if isinstance(node, dict) else None
+            if isinstance(rid, str) and ROBOT_ID.match(rid):
+                out += f" (id {rid!r})"
         else:
-            out += ("." if out else "") + str(part)
-        try:
-            node = node[part]
-        except (KeyError, IndexError, TypeError):
-            node = None
+            out += ("." if out else "") + _short(part, quote=False)
+            node = node.get(part) if isinstance(node, dict) else None
     return out
+
+
+def _short(value: str, quote: bool = True, limit: int = 60) -> str:
+    """A user string for a message: repr'd (so one line), cut to ``limit`` characters."""
+    r = repr(value) if quote else (value if value.isprintable() else repr(value))
+    return r if len(r) <= limit else r[: limit - 2] + "…" + r[-1]
+
+
+def _describe(value: Any) -> str:
+    """A TOML value as written: ``the string 'ten'``, ``true``, ``an array of 2 items``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f"the string {_short(value)}"
+    if isinstance(value, int) and abs(value) >= 10**18:
+        return f"an integer of {value.bit_length()} bits"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return f"an array of {len(value)} item" + ("" if len(value) == 1 else "s")
+    if isinstance(value, dict):
+        return "a table"
+    return f"a {type(value).__name__} value"
 
 
 _MODELS: dict[str, type[BaseModel]] = {
@@ -344,94 +490,257 @@ _MODELS: dict[str, type[BaseModel]] = {
     "metrics": MetricsSection,
     "paper": PaperSection,
 }
+_SECTIONS = ("sim", "reference", "leader", "estimator", "follower", "robots", "graph", "metrics",
+             "paper", "faults")
+_TUPLE_LEN = {"pose": 3, "start": 3, "offset": 2}
+_EXAMPLES = {
+    "name": 'name = "my-scenario" at the top of the file',
+    "reference": "a [reference] table with start, shape, v and omega "
+    "(see topologies/triangle.toml)",
+    "robots": "[[robots]] tables, each with id, role and pose",
+    "id": 'id = "R1" (a letter, then letters, digits, _ or -; at most 32 characters)',
+    "role": 'role = "leader" or role = "follower"',
+    "pose": "pose = [x, y, theta] (m, m, rad)",
+    "offset": "offset = [dx, dy] (m, world frame)",
+    "start": "start = [x, y, theta] (m, m, rad)",
+    "edges": 'edges = ["R0->R1", "R1->R2"]',
+    "v": 'v = "3 - 0.25*cos(0.24*t)" (an expression of t, or a number)',
+    "omega": 'omega = "0.5*cos(t)" (an expression of t, or a number)',
+    "speed": "speed = 1.0 (m/s)",
+    "radius": "radius = 5.0 (m)",
+    "amplitude": "amplitude = 0.5 (rad/s)",
+    "frequency": "frequency = 1.0 (rad/s)",
+    "size": "size = 10.0 (m)",
+    "period": "period = 60.0 (s)",
+    "rmse": "rmse = { R0 = 1.66, R1 = 2.64 }",
+    "faults": "[[faults]] tables",
+}
 
 
-def _pydantic_error(exc: ValidationError, raw: dict, path, text) -> TopologyError:
-    err = exc.errors()[0]
-    loc = [p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-"))]
+def _example(model: type[BaseModel], key: str) -> str:
+    """``key = <typical value>`` for a fix."""
+    if key in _EXAMPLES:
+        return _EXAMPLES[key]
+    field = model.model_fields.get(key)
+    default = field.default if field is not None else None
+    if isinstance(default, bool):
+        return f"{key} = {str(default).lower()}"
+    if isinstance(default, str):
+        return f'{key} = "{default}"'
+    if isinstance(default, int | float):
+        return f"{key} = {default!r}"
+    if key in _MODELS:
+        return f"a [{key}] table with keys {', '.join(_MODELS[key].model_fields)}"
+    return f"{key} = …"
+
+
+_EXPECTED = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "an integer",
+    "int_parsing": "an integer",
+    "int_from_float": "an integer",
+    "string_type": "a string",
+    "bool_type": "true or false",
+    "bool_parsing": "true or false",
+    "list_type": "an array",
+    "tuple_type": "an array",
+    "dict_type": "a table",
+    "model_type": "a table",
+    "model_attributes_type": "a table",
+}
+_BOUNDS = {
+    "greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<=",
+}
+
+
+def _override_paths(raw: dict, overrides: Sequence[str]) -> list[tuple[list[str | int], str]]:
+    """Key paths (robot ids turned into indices) of ``--set`` assignments, for error messages."""
+    out: list[tuple[list[str | int], str]] = []
+    robots = raw.get("robots")
+    for ov in overrides:
+        parts: list[str | int] = list(ov.partition("=")[0].strip().split("."))
+        if len(parts) > 1 and parts[0] == "robots" and isinstance(robots, list):
+            ids = [r.get("id") if isinstance(r, dict) else None for r in robots]
+            if parts[1] in ids:
+                parts[1] = ids.index(parts[1])
+        out.append((parts, ov))
+    return out
+
+
+def _pydantic_error(
+    exc: ValidationError, raw: dict, path, text, overrides: Sequence[str] = ()
+) -> TopologyError:
+    """The first validation error as one line: where (key, line or --set), what, and the fix."""
+    errors = exc.errors()
+    err = errors[0]
     kind = err["type"]
+    loc = _clean_loc(err["loc"], raw, keep_last=kind in ("missing", "extra_forbidden"))
     where = _loc_text(loc, raw)
-    last = next((p for p in reversed(loc) if isinstance(p, str)), "")
-    line = _find_line(text, str(last)) if last else None
-    if line:
+    from_set = next((ov for p, ov in _override_paths(raw, overrides) if loc[: len(p)] == p), None)
+    line = None if from_set else _line_of(text, loc)
+    if from_set:
+        where += f" (from --set {from_set})"
+    elif line:
         where += f" (line {line})"
-    if kind == "extra_forbidden":
-        section = next((p for p in loc[:-1] if isinstance(p, str)), "")
-        model = _MODELS.get(section, Topology)
-        return TopologyError(
-            path, where, f"unknown key {last!r}",
-            _did_you_mean(last, model.model_fields) or f"remove it; known keys: {', '.join(model.model_fields)}",
-        )
-    if kind == "missing":
-        return TopologyError(path, where, f"missing required key {last!r}", f"add {last} = …")
-    if kind in ("finite_number",):
-        return TopologyError(path, where, "must be a finite number (not inf or nan)", "give a finite value")
-    ctx = err.get("ctx") or {}
+    key = next((p for p in reversed(loc) if isinstance(p, str)), "")
+    section = loc[0] if len(loc) > 1 and isinstance(loc[0], str) else ""
+    model = _MODELS.get(section, Topology)
     got = err.get("input")
-    got_s = f", got {got!r}" if not isinstance(got, dict | list) else ""
-    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        bound = {"greater_than": "> ", "greater_than_equal": ">= ", "less_than": "< ",
-                 "less_than_equal": "<= "}[kind] + str(next(iter(ctx.values()), ""))
-        return TopologyError(path, where, f"must be {bound}{got_s}", f"use a value {bound}")
+    ctx = err.get("ctx") or {}
+    if kind == "extra_forbidden":
+        if not section:
+            if isinstance(got, dict):
+                return TopologyError(path, where, f"unknown section [{_short(key, quote=False)}]",
+                                     _did_you_mean(key, _SECTIONS)
+                                     or f"remove it; known sections: {', '.join(_SECTIONS)}")
+            return TopologyError(path, where, f"unknown top-level key {_short(key)}",
+                                 _did_you_mean(key, Topology.model_fields)
+                                 or f"remove it; known keys: {', '.join(Topology.model_fields)}")
+        if key in Topology.model_fields and key not in model.model_fields:
+            head = "[[robots]]" if section == "robots" else f"[{section}]"
+            return TopologyError(path, where, f"unknown key {key!r} in {head}",
+                                 f"keys after a {head} header belong to it; {key!r} is a top-level "
+                                 "key: move it above the first [table] header")
+        return TopologyError(path, where, f"unknown key {_short(key)}",
+                             _did_you_mean(key, model.model_fields)
+                             or f"remove it; known keys: {', '.join(model.model_fields)}")
+    if kind == "missing":
+        if loc and isinstance(loc[-1], int) and key in _TUPLE_LEN:
+            return TopologyError(path, where.replace(f"{key}[{loc[-1]}]", key),
+                                 f"{key} needs {_TUPLE_LEN[key]} numbers, got {loc[-1]}",
+                                 _example(model, key))
+        what = f"missing [{key}] table" if key in _MODELS or key == "robots" else (
+            f"missing required key {key!r}")
+        return TopologyError(path, where, what, "add " + _example(model, key))
+    if kind == "finite_number":
+        return TopologyError(path, where, f"must be a finite number, got {_describe(got)}",
+                             "give a finite value (inf and nan are not allowed)")
+    if kind in _BOUNDS:
+        limit = next(iter(ctx.values()), "")
+        bound = f"{_BOUNDS[kind]} {limit:g}" if isinstance(limit, int | float) else _BOUNDS[kind]
+        return TopologyError(path, where, f"must be {bound}, got {_describe(got)}",
+                             f"use a value {bound}, e.g. {_example(model, key)}")
     if kind == "literal_error":
-        return TopologyError(path, where, f"must be one of {ctx.get('expected', '')}{got_s}",
-                             _did_you_mean(got, re.findall(r"'([^']+)'", str(ctx.get('expected', '')))))
-    if kind in ("too_short", "too_long", "tuple_type"):
-        return TopologyError(path, where, f"wrong number of items{got_s}: {err['msg']}",
-                             "pose = [x, y, theta], offset = [dx, dy], start = [x, y, theta]")
-    return TopologyError(path, where, f"{err['msg'].rstrip('.')}{got_s}", "")
+        options = re.findall(r"'([^']+)'", str(ctx.get("expected", "")))
+        return TopologyError(path, where, f"must be one of {', '.join(map(repr, options))}, "
+                             f"got {_describe(got)}",
+                             (_did_you_mean(got, options) if isinstance(got, str) else "")
+                             or f"use one of {', '.join(map(repr, options))}")
+    if kind in ("too_short", "too_long") and key in _TUPLE_LEN:
+        return TopologyError(path, where, f"{key} needs {_TUPLE_LEN[key]} numbers, "
+                             f"got {ctx.get('actual_length', '?')}", _example(model, key))
+    if kind in _EXPECTED:
+        # a union (v = an expression or a number) reports one error per member, same place
+        same = [e["type"] for e in errors if _clean_loc(e["loc"], raw, False) == loc]
+        expected = " or ".join(dict.fromkeys(_EXPECTED.get(k, k) for k in same))
+        if expected == "a number":
+            fix = f"write a number without quotes, e.g. {_example(model, key)}"
+        elif expected == "a string":
+            fix = f"put it in double quotes, e.g. {_example(model, key)}"
+        elif expected == "a table" and key in _MODELS:
+            fix = f"write it as {_example(model, key)}"
+        else:
+            fix = _example(model, key)
+        return TopologyError(path, where, f"must be {expected}, got {_describe(got)}", fix)
+    msg = str(err.get("msg", kind)).removeprefix("Value error, ").rstrip(".")
+    return TopologyError(path, where, f"{msg}, got {_describe(got)}",
+                         _example(model, key) if key else "see topologies/triangle.toml")
 
 
-def validate_raw(raw: dict, path: str | Path | None = None, text: str | None = None) -> Topology:
-    """Validate a raw (already parsed) TOML table into a :class:`Topology`."""
+def validate_raw(
+    raw: dict,
+    path: str | Path | None = None,
+    text: str | None = None,
+    overrides: Sequence[str] = (),
+) -> Topology:
+    """Validate a raw (already parsed) TOML table into a :class:`Topology`.
+
+    ``text`` (the file's text) lets messages give line numbers; ``overrides`` (the ``--set``
+    assignments already applied to ``raw``) lets them say when a bad value came from the
+    command line.
+    """
     if isinstance(raw.get("robots"), list):
         for n, r in enumerate(raw["robots"]):
             if not isinstance(r, dict):
-                raise TopologyError(path, f"robots[{n}]", "each robot must be a table", "use [[robots]] tables")
+                line = _line_of(text, ["robots"])
+                raise TopologyError(path, f"robots[{n}]" + (f" (line {line})" if line else ""),
+                                    f"each robot must be a table, got {_describe(r)}",
+                                    "write one [[robots]] table per robot with id, role and pose")
     try:
         topo = Topology.model_validate(raw)
     except ValidationError as exc:
-        raise _pydantic_error(exc, raw, path, text) from None
+        raise _pydantic_error(exc, raw, path, text, overrides) from None
     _check_semantics(topo, path, text)
     return topo
+
+
+def _at(text: str | None, loc: Sequence[str | int], label: str | None = None) -> str:
+    """``label`` (default: the key path) followed by `` (line N)`` when the text shows it."""
+    line = _line_of(text, loc)
+    out = label if label is not None else ".".join(map(str, loc)).replace(".[", "[")
+    return out + (f" (line {line})" if line else "")
+
+
+MAX_TICKS = 10**8
 
 
 def _check_semantics(topo: Topology, path, text) -> None:
     ids = topo.robot_ids
     if not ids:
-        raise TopologyError(path, "robots", "no robots", "add [[robots]] tables with id, role, pose")
-    seen: set[str] = set()
+        raise TopologyError(path, _at(text, ["robots"]), "no robots", "add " + _EXAMPLES["robots"])
+    first: dict[str, int] = {}
     for n, rid in enumerate(ids):
-        if rid in seen:
-            raise TopologyError(path, f"robots[{n}].id", f"duplicate robot id {rid!r}", "give every robot its own id")
-        seen.add(rid)
-    leaders = [r.id for r in topo.robots if r.role == "leader"]
+        if rid in first:
+            raise TopologyError(path, _at(text, ["robots", n, "id"], f"robots[{n}].id"),
+                                f"duplicate robot id {rid!r} (also robots[{first[rid]}])",
+                                "give every robot its own id")
+        first[rid] = n
+    leaders = [n for n, r in enumerate(topo.robots) if r.role == "leader"]
     if len(leaders) == 0:
-        raise TopologyError(path, "robots", "no leader", 'set role = "leader" on exactly one robot')
+        raise TopologyError(path, _at(text, ["robots", 0], "robots"), "no leader",
+                            'set role = "leader" on exactly one robot')
     if len(leaders) > 1:
-        raise TopologyError(path, "robots", f"{len(leaders)} leaders ({', '.join(leaders)})",
-                            'exactly one robot may have role = "leader"')
+        n2 = leaders[1]
+        raise TopologyError(path, _at(text, ["robots", n2, "role"], f"robots[{n2}].role"),
+                            f"{len(leaders)} leaders ({', '.join(ids[n] for n in leaders)})",
+                            'exactly one robot may have role = "leader": '
+                            f'make {ids[n2]} a "follower"')
     if not topo.follower_ids:
-        raise TopologyError(path, "robots", "no followers", 'add robots with role = "follower"')
-    for r in topo.robots:
+        raise TopologyError(path, _at(text, ["robots", 0], "robots"),
+                            f"no followers (only the leader {ids[leaders[0]]!r})",
+                            'add [[robots]] tables with role = "follower", id, pose and offset')
+    for n, r in enumerate(topo.robots):
         if r.role == "leader" and r.offset != (0.0, 0.0):
-            raise TopologyError(path, f"robots (id {r.id!r}).offset", "the leader's offset must be [0, 0]",
-                                "remove offset from the leader")
+            raise TopologyError(path, _at(text, ["robots", n, "offset"], f"robots[{n}].offset"),
+                                f"the leader's offset must be [0, 0], got {list(r.offset)}",
+                                "remove offset from the leader (offsets place followers around it)")
+    if topo.sim.duration < topo.sim.dt:
+        raise TopologyError(path, _at(text, ["sim", "duration"]),
+                            f"duration {topo.sim.duration:g} s is shorter than one step dt = "
+                            f"{topo.sim.dt:g} s", "make duration at least dt")
+    if topo.ticks > MAX_TICKS:
+        raise TopologyError(path, _at(text, ["sim", "dt"]),
+                            f"{topo.ticks} steps (duration / dt) is more than {MAX_TICKS}",
+                            "increase dt or shorten duration")
     # edges
     edges: list[tuple[str, str]] = []
     for n, e in enumerate(topo.graph.edges):
-        line = _find_edge_line(text, e)
+        line = _find_edge_line(text, e) or _line_of(text, ["graph", "edges"])
         where = f"graph.edges[{n}]" + (f" (line {line})" if line else "")
         try:
             src, dst = parse_edge(e)
-        except ValueError as exc:
-            raise TopologyError(path, where, str(exc), 'write edges as "R0->R1"') from None
+        except ValueError:
+            raise TopologyError(path, where, f"edge {_short(e)} is not of the form \"A->B\"",
+                                'write edges as "R0->R1" (R1 receives from R0)') from None
         for end in (src, dst):
-            if end not in seen:
-                raise TopologyError(path, where, f"edge {e!r} names unknown robot {end!r}",
+            if end not in first:
+                raise TopologyError(path, where,
+                                    f"edge {_short(e)} names unknown robot {_short(end)}",
                                     _did_you_mean(end, ids) or f"known robots: {', '.join(ids)}")
         if src == dst:
-            raise TopologyError(path, where, f"self-loop {e!r}", "remove it (a_ii = 0)")
+            raise TopologyError(path, where, f"self-loop {e!r}",
+                                "remove it (a robot does not receive from itself, a_ii = 0)")
         if dst == topo.leader_id:
             raise TopologyError(path, where, f"edge {e!r} points into the leader",
                                 "the leader listens to no one; remove the edge")
@@ -440,18 +749,20 @@ def _check_semantics(topo: Topology, path, text) -> None:
         missing = graphs.unreachable_from(topo.leader_id, edges, ids)
         if missing:
             raise TopologyError(
-                path, "graph.edges",
+                path, _at(text, ["graph", "edges"]),
                 f"no directed spanning tree rooted at the leader {topo.leader_id!r}: "
                 f"unreachable followers {', '.join(missing)}",
-                f"add an edge into each of them from a robot the leader reaches, e.g. \"{topo.leader_id}->{missing[0]}\"",
+                "add an edge into each of them from a robot the leader reaches, "
+                f'e.g. "{topo.leader_id}->{missing[0]}"',
             )
     if topo.estimator.kind == "consensus":
         nb = graphs.in_neighbours(edges, ids)
         lonely = [f for f in topo.follower_ids if not nb[f]]
         if lonely:
-            raise TopologyError(path, "graph.edges", f"followers without neighbours: {', '.join(lonely)}",
+            raise TopologyError(path, _at(text, ["graph", "edges"]),
+                                f"followers without neighbours: {', '.join(lonely)}",
                                 "consensus needs at least one in-neighbour per follower")
-    _check_reference(topo.reference, path, text)
+    _check_reference(topo, path, text)
 
 
 def _find_edge_line(text: str | None, edge: str) -> int | None:
@@ -468,30 +779,75 @@ _SHAPE_KEYS = {
     "sinusoid": ("speed", "amplitude", "frequency"),
     "figure-eight": ("size", "period"),
 }
+#: at most this many tick times t = k·dt are evaluated per reference expression
+MAX_PROBES = 2000
 
 
-def _check_reference(ref: ReferenceSection, path, text) -> None:
+def _check_reference(topo: Topology, path, text) -> None:
+    """Shape parameters present; v_r(t), ω_r(t) parse and are finite at the run's tick times."""
+    ref = topo.reference
     for key in _SHAPE_KEYS[ref.shape]:
         if getattr(ref, key) is None:
-            raise TopologyError(path, f"reference.{key}", f"shape {ref.shape!r} needs {key!r}",
-                                f"add {key} = … under [reference]")
+            raise TopologyError(path, _at(text, ["reference", "shape"], f"reference.{key}"),
+                                f"shape {ref.shape!r} needs {key!r}",
+                                f"add {_EXAMPLES[key]} under [reference]")
     if ref.shape != "expr":
         return
+    stride = max(1, topo.ticks // MAX_PROBES)
+    times = [k * topo.sim.dt for k in range(0, topo.ticks + 1, stride)]
     for key in ("v", "omega"):
         value = getattr(ref, key)
-        line = _find_line(text, key)
-        where = f"reference.{key}" + (f" (line {line})" if line else "")
+        where = _at(text, ["reference", key])
         try:
             fn = compile_expr(str(value))
         except ExprError as exc:
             raise TopologyError(path, where, f"bad expression: {exc}",
-                                "use t, numbers, + - * / ** and math functions such as cos(t)") from None
-        for t in (0.0, 0.5, 1.0, 10.0):
+                                "use t, numbers, + - * / ** % and math functions, "
+                                'e.g. "2 - 0.3*cos(t)"') from None
+        for t in times:
             try:
                 val = fn(t)
-            except (ValueError, ZeroDivisionError, OverflowError) as exc:
-                raise TopologyError(path, where, f"expression fails at t = {t}: {exc}",
-                                    "make it defined for every t ≥ 0") from None
-            if not math.isfinite(val):
-                raise TopologyError(path, where, f"expression is not finite at t = {t}",
-                                    "make it finite for every t ≥ 0")
+            except (ValueError, ZeroDivisionError, OverflowError, TypeError) as exc:
+                reason = "overflows" if isinstance(exc, OverflowError) else str(exc)
+                raise TopologyError(path, where, f"expression fails at t = {t:g} s: {reason}",
+                                    "make it defined for every t in [0, duration]") from None
+            if not isinstance(val, int | float) or not math.isfinite(val):
+                raise TopologyError(path, where,
+                                    f"expression is not a finite number at t = {t:g} s "
+                                    f"(got {val!r})",
+                                    "make it finite for every t in [0, duration]")
+
+
+def check_agents(
+    topo: Topology, path: str | Path | None = None, text: str | None = None,
+    base_dir: Path | None = None,
+) -> None:
+    """Every robot's agent resolves (registry name, or ``file.py:Class`` relative to ``base_dir``).
+
+    Resolving a ``file.py:Class`` agent imports that file, so this is a separate step that the
+    CLI runs, not part of :func:`validate_raw`.
+    """
+    from swarmrt.agent import AgentLookupError, agent_name_for, available_agents, resolve_agent
+
+    checked: set[str] = set()
+    for n, r in enumerate(topo.robots):
+        name = agent_name_for(r, topo)
+        if name in checked:
+            continue
+        checked.add(name)
+        loc: list[str | int] = ["robots", n, "agent"] if r.agent else [r.role, "agent"]
+        where = _at(text, loc, f"robots[{n}].agent" if r.agent else f"{r.role}.agent")
+        try:
+            resolve_agent(name, base_dir)
+        except AgentLookupError as exc:
+            if ":" in name:
+                raise TopologyError(path, where, str(exc), "check the file path (relative to the "
+                                    "topology file's folder) and the class name") from None
+            known = available_agents()
+            hint = _did_you_mean(name, known)
+            raise TopologyError(path, where, f"unknown agent {_short(name)}",
+                                (hint + " " if hint else "") + f"known agents: {', '.join(known)}"
+                                " (or 'path/to/file.py:ClassName')") from None
+        except Exception as exc:  # the user's agent module itself failed to import
+            raise TopologyError(path, where, f"agent {_short(name)} failed to load: "
+                                f"{type(exc).__name__}: {exc}", "fix the agent's module") from None
