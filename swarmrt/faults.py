@@ -1,0 +1,770 @@
+"""Fault specifications: what goes wrong in a run, when, and on which links or robots (issue 4).
+
+Faults are declared in a topology as ``[[faults]]`` tables, or on the command line as
+``--fault 'KIND key=value …'`` with the same keys. A command-line value is read as a TOML value
+(``ms=100``, ``restart=true``, ``magnitude=[0.5, 1.0]``); a bare word that is not TOML is a
+string (``links=*``, ``links=R1->R2``, ``to=ring``), and a bracketed list of bare words is a list
+of strings (``links=[R1->R2, R2->R3]``).
+
+Kinds (times in simulation seconds; a message belongs to the time it was *published*):
+
+================  ==========================================================================
+``delay``         ``links``, ``start``, ``end``, ``ms``, ``jitter_ms``, ``reorder``: every message
+                  published in [start, end) arrives ``ms`` (± uniform ``jitter_ms``) later. Order
+                  on a link is kept unless ``reorder = true``.
+``loss``          ``links``, ``start``, ``end``, ``mode`` = ``"bernoulli"`` (``rate``) or
+                  ``"gilbert-elliott"`` (``p_gb``, ``p_bg`` transition probabilities per message,
+                  ``loss_good`` = 0, ``loss_bad`` = 1 loss probabilities in each state).
+``link_down``     ``links``, ``at``, optional ``end``: the links drop everything from ``at``
+                  (until ``end``, or a later ``link_up``).
+``link_up``       ``links``, ``at``: the links carry messages again.
+``topology``      ``at``, ``to``: from ``at`` the links that exist are the edge set ``to`` — the
+                  name of a ``[graph.sets]`` entry, ``"graph"`` for ``[graph] edges``, or an
+                  inline list of edges.
+``crash``         ``robot``, ``at``, ``restart``, ``restart_after`` [s]: kill the robot's process
+                  (applied by ``swarmrt up``; parsed and validated here).
+``impulse``       ``robot``, ``at`` (a time or a list), ``dx``, ``dy`` [m], ``dtheta`` [rad]:
+                  the plant moves the robot instantly.
+``lateral``       ``robots`` (``"*"`` = every follower, an id, or a list), ``at`` (a time or a
+                  list), ``magnitude`` (``[lo, hi]`` m, default [0.5, 1.0], or one number): the
+                  plant moves each robot sideways, perpendicular to its heading, by a seeded
+                  random magnitude in [lo, hi] and a seeded random side.
+================  ==========================================================================
+
+``links`` is ``"*"`` (every link that exists at the time), one edge ``"A->B"`` or a list of
+edges; ``delay`` and ``loss`` default to ``"*"``, ``link_down``/``link_up`` must name it. ``end``
+omitted = until the run ends. Time t maps to the first tick at or after it,
+``ceil(t / dt)`` (see :func:`tick_of`).
+
+Named edge sets for ``topology`` faults live in the topology file::
+
+    [graph]
+    edges = ["R0->R1", "R1->R2", "R2->R3"]       # the edge set at t = 0 (name "graph")
+    [graph.sets]
+    star = ["R0->R1", "R0->R2", "R0->R3"]
+
+Every edge any set (or an inline ``to``) names is a *potential* link: a robot subscribes to all
+its potential in-neighbours, and the link filter (:mod:`swarmrt.linkfault`) decides which links
+exist at each tick. Validation (:func:`check_faults`) rejects unknown robots, links and sets;
+:func:`fault_warnings` runs the spanning-tree check on every edge set the schedule can produce
+(after each switch, ``link_down`` and ``link_up``) and names when and which followers the leader
+no longer reaches — a warning, not an error, because that is an experiment one may want to run.
+
+This module is pure: no I/O, no randomness (the seeded parts are :mod:`swarmrt.linkfault` and
+:mod:`swarmrt.disturbance`, both built on :func:`rng_for`).
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    model_validator,
+)
+
+from swarmrt.control import graph as graphs
+
+if TYPE_CHECKING:
+    from swarmrt.topology import Topology
+
+Edge = tuple[str, str]
+
+_EDGE = re.compile(r"^\s*([^\s\->]+)\s*->\s*([^\s\->]+)\s*$")
+#: name of the edge set ``[graph] edges`` in ``topology`` faults
+GRAPH_SET = "graph"
+
+
+class FaultError(ValueError):
+    """A fault that cannot run: ``where`` (e.g. ``faults[2]`` or ``--fault '…'``), problem, fix."""
+
+    def __init__(self, where: str, problem: str, fix: str = "", index: int | None = None):
+        self.where = where
+        self.problem = problem
+        self.fix = fix
+        self.index = index
+        super().__init__(f"{where}: {problem}" + (f" — fix: {fix}" if fix else ""))
+
+
+# ----------------------------------------------------------------------------------------------
+# value types
+
+
+def _edge_text(text: str) -> str:
+    m = _EDGE.match(text)
+    if not m:
+        raise ValueError(f'link {text!r} is not "*" or of the form "A->B"')
+    return f"{m.group(1)}->{m.group(2)}"
+
+
+def _norm_links(v: Any) -> Any:
+    """``"*"`` stays ``"*"``; an edge or a list of edges becomes a tuple of ``"A->B"`` strings."""
+    if isinstance(v, str):
+        return "*" if v.strip() == "*" else (_edge_text(v),)
+    if isinstance(v, list | tuple):
+        if not v:
+            raise ValueError('empty list of links; give "*", "A->B" or a list of edges')
+        out = []
+        for item in v:
+            if not isinstance(item, str):
+                raise ValueError(f"link {item!r} is not a string \"A->B\"")
+            if item.strip() == "*":
+                return "*"
+            out.append(_edge_text(item))
+        return tuple(out)
+    raise ValueError(f'links must be "*", "A->B" or a list of edges, got {v!r}')
+
+
+def _as_tuple(v: Any) -> Any:
+    return tuple(v) if isinstance(v, list | tuple) else (v,)
+
+
+def _norm_robots(v: Any) -> Any:
+    if isinstance(v, str):
+        return "*" if v.strip() == "*" else (v.strip(),)
+    if isinstance(v, list | tuple):
+        if not v:
+            raise ValueError('empty list of robots; give "*", an id or a list of ids')
+        return tuple(v)
+    raise ValueError(f'robots must be "*", an id or a list of ids, got {v!r}')
+
+
+def _norm_magnitude(v: Any) -> Any:
+    if isinstance(v, list | tuple):
+        if len(v) != 2:
+            raise ValueError(f"magnitude must be one number or [lo, hi], got {list(v)!r}")
+        return tuple(v)
+    return (v, v)
+
+
+# Numbers are strict, as in the topology: ints and floats are accepted, strings and booleans not.
+Real = Annotated[float, Strict()]
+NonNeg = Annotated[float, Strict(), Field(ge=0.0)]
+Prob = Annotated[float, Strict(), Field(ge=0.0, le=1.0)]
+Flag = Annotated[bool, Strict()]
+Links = Annotated[str | tuple[str, ...], BeforeValidator(_norm_links)]
+Times = Annotated[tuple[NonNeg, ...], BeforeValidator(_as_tuple), Field(min_length=1)]
+Robots = Annotated[str | tuple[str, ...], BeforeValidator(_norm_robots)]
+
+
+class _Fault(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class _Window(_Fault):
+    """Faults with a time window [start, end) in simulation seconds (end None = to the end)."""
+
+    start: NonNeg = 0.0
+    end: NonNeg | None = None
+
+    @model_validator(mode="after")
+    def _window(self) -> _Window:
+        if self.end is not None and self.end <= self.start:
+            raise ValueError(f"end ({self.end:g}) must be after start ({self.start:g})")
+        return self
+
+
+class DelayFault(_Window):
+    """Fixed delay ``ms`` plus uniform jitter in [−jitter_ms, +jitter_ms] (total clipped at 0)."""
+
+    kind: Literal["delay"]
+    links: Links = "*"
+    ms: NonNeg
+    jitter_ms: NonNeg = 0.0
+    reorder: Flag = False
+
+
+class LossFault(_Window):
+    """Bernoulli loss (``rate``) or the two-state Gilbert–Elliott burst model."""
+
+    kind: Literal["loss"]
+    links: Links = "*"
+    mode: Literal["bernoulli", "gilbert-elliott"] = "bernoulli"
+    rate: Prob | None = None
+    p_gb: Prob | None = None
+    p_bg: Prob | None = None
+    loss_good: Prob | None = None
+    loss_bad: Prob | None = None
+
+    @model_validator(mode="after")
+    def _mode_keys(self) -> LossFault:
+        ge_keys = ("p_gb", "p_bg", "loss_good", "loss_bad")
+        if self.mode == "bernoulli":
+            extra = [k for k in ge_keys if getattr(self, k) is not None]
+            if extra:
+                verb = "is" if len(extra) == 1 else "are"
+                raise ValueError(f"{', '.join(extra)} {verb} for mode gilbert-elliott; "
+                                 "mode bernoulli takes only rate")
+            if self.rate is None:
+                raise ValueError("mode bernoulli needs rate (the loss probability, 0…1)")
+        else:
+            if self.rate is not None:
+                raise ValueError("rate belongs to mode bernoulli; gilbert-elliott takes "
+                                 "p_gb, p_bg, loss_good, loss_bad")
+            missing = [k for k in ("p_gb", "p_bg") if getattr(self, k) is None]
+            if missing:
+                raise ValueError(f"mode gilbert-elliott needs {' and '.join(missing)} "
+                                 "(per-message transition probabilities good→bad, bad→good)")
+        return self
+
+    @property
+    def ge(self) -> tuple[float, float, float, float]:
+        """(p_gb, p_bg, loss_good, loss_bad) with the defaults loss_good = 0, loss_bad = 1."""
+        return (self.p_gb or 0.0, self.p_bg or 0.0,
+                0.0 if self.loss_good is None else self.loss_good,
+                1.0 if self.loss_bad is None else self.loss_bad)
+
+
+class LinkDownFault(_Fault):
+    """The links drop every message published from ``at`` (until ``end`` or a ``link_up``)."""
+
+    kind: Literal["link_down"]
+    links: Links
+    at: NonNeg
+    end: NonNeg | None = None
+
+    @model_validator(mode="after")
+    def _window(self) -> LinkDownFault:
+        if self.end is not None and self.end <= self.at:
+            raise ValueError(f"end ({self.end:g}) must be after at ({self.at:g})")
+        return self
+
+
+class LinkUpFault(_Fault):
+    """The links carry messages again from ``at``."""
+
+    kind: Literal["link_up"]
+    links: Links
+    at: NonNeg
+
+
+class TopologyFault(_Fault):
+    """From ``at`` the existing links are the edge set ``to`` (a set name or a list of edges)."""
+
+    kind: Literal["topology"]
+    at: NonNeg
+    to: str | tuple[str, ...]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _to(cls, data: Any) -> Any:
+        if isinstance(data, dict) and isinstance(data.get("to"), list | tuple):
+            to = data["to"]
+            if not to:
+                raise ValueError("to = [] is an empty edge set; name a set or list edges")
+            data = {**data, "to": tuple(_edge_text(str(e)) for e in to)}
+        return data
+
+
+class CrashFault(_Fault):
+    """Kill a robot's process at ``at``; ``restart`` starts it again after ``restart_after`` s.
+
+    Applied by ``swarmrt up`` (the supervisor); the in-process simulator refuses it.
+    """
+
+    kind: Literal["crash"]
+    robot: str
+    at: NonNeg
+    restart: Flag = False
+    restart_after: NonNeg = 0.0
+
+
+class ImpulseFault(_Fault):
+    """Displace ``robot`` by (dx, dy) [m, world frame] and dθ [rad] at each time in ``at``."""
+
+    kind: Literal["impulse"]
+    robot: str
+    at: Times
+    dx: Real = 0.0
+    dy: Real = 0.0
+    dtheta: Real = 0.0
+
+
+class LateralFault(_Fault):
+    """Push robots sideways (perpendicular to their heading) by a seeded random amount.
+
+    ``robots = "*"`` means every follower; ``magnitude`` = [lo, hi] in m (uniform), the side
+    (left or right of the heading) is a seeded coin flip, per robot and per time.
+    """
+
+    kind: Literal["lateral"]
+    robots: Robots = "*"
+    at: Times
+    magnitude: Annotated[tuple[NonNeg, NonNeg], BeforeValidator(_norm_magnitude)] = (0.5, 1.0)
+
+    @model_validator(mode="after")
+    def _range(self) -> LateralFault:
+        lo, hi = self.magnitude
+        if lo > hi:
+            raise ValueError(f"magnitude [lo, hi] needs lo ≤ hi, got [{lo:g}, {hi:g}]")
+        return self
+
+
+FaultSpec = Annotated[
+    DelayFault | LossFault | LinkDownFault | LinkUpFault | TopologyFault | CrashFault
+    | ImpulseFault | LateralFault,
+    Field(discriminator="kind"),
+]
+
+KINDS: dict[str, type[_Fault]] = {
+    "delay": DelayFault,
+    "loss": LossFault,
+    "link_down": LinkDownFault,
+    "link_up": LinkUpFault,
+    "topology": TopologyFault,
+    "crash": CrashFault,
+    "impulse": ImpulseFault,
+    "lateral": LateralFault,
+}
+NETWORK_KINDS = ("delay", "loss", "link_down", "link_up", "topology")
+PLANT_KINDS = ("impulse", "lateral")
+PROCESS_KINDS = ("crash",)
+
+
+# ----------------------------------------------------------------------------------------------
+# parsing
+
+
+def _did_you_mean(word: str, options: Iterable[str]) -> str:
+    close = difflib.get_close_matches(str(word), list(options), n=1)
+    return f"did you mean {close[0]!r}?" if close else ""
+
+
+def _split_top(text: str, sep: str) -> list[str]:
+    """Split at ``sep`` (a comma, or whitespace for ``" "``) outside brackets and quotes."""
+    out, buf, depth, quote = [], [], 0, ""
+    for ch in text:
+        if quote:
+            buf.append(ch)
+            if ch == quote:
+                quote = ""
+            continue
+        if ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+        if depth == 0 and (ch.isspace() if sep == " " else ch == sep):
+            out.append("".join(buf))
+            buf = []
+            continue
+        buf.append(ch)
+    out.append("".join(buf))
+    return [s.strip() for s in out if s.strip()]
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value: a TOML value, else a list of bare words ``[a, b]``, else a string."""
+    text = text.strip()
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        pass
+    if len(text) >= 2 and text[0] == "[" and text[-1] == "]":
+        return [parse_value(item) for item in _split_top(text[1:-1], ",")]
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "\"'":
+        return text[1:-1]
+    return text
+
+
+def parse_fault_string(text: str) -> dict[str, Any]:
+    """``'KIND key=value …'`` → the raw table ``{"kind": KIND, key: value, …}`` (not validated)."""
+    where = f"--fault {' '.join(text.split())!r}"
+    tokens = _split_top(text, " ")
+    if not tokens:
+        raise FaultError(where, "empty fault",
+                         "write 'KIND key=value …', e.g. 'loss links=* rate=0.3'")
+    kind, rest = tokens[0], tokens[1:]
+    if "=" in kind:
+        k, _, v = kind.partition("=")
+        if k.strip() != "kind":
+            raise FaultError(where, "the first word must be the fault kind",
+                             f"start with one of {', '.join(KINDS)}, e.g. 'delay links=* ms=100'")
+        kind = v.strip()
+    table: dict[str, Any] = {"kind": kind}
+    for tok in rest:
+        key, sep, value = tok.partition("=")
+        key = key.strip()
+        if not sep or not key or not value.strip():
+            raise FaultError(where, f"{tok!r} is not key=value",
+                             "write key=value without spaces around '=' (quote values with spaces)")
+        if key in table:
+            raise FaultError(where, f"key {key!r} given twice", "give each key once")
+        table[key] = parse_value(value)
+    return table
+
+
+def _one_line(s: str) -> str:
+    return " ".join(str(s).split())
+
+
+def validate_fault(table: Any, where: str) -> _Fault:
+    """One raw table → its typed spec, or :class:`FaultError` with a one-line message."""
+    if not isinstance(table, dict):
+        raise FaultError(where, "each fault must be a table", "use [[faults]] tables with kind = …")
+    kind = table.get("kind")
+    if kind is None:
+        raise FaultError(where, "missing key 'kind'", f"add kind = one of {', '.join(KINDS)}")
+    model = KINDS.get(str(kind))
+    if model is None:
+        raise FaultError(where, f"unknown fault kind {kind!r}",
+                         _did_you_mean(str(kind), KINDS) or f"use one of {', '.join(KINDS)}")
+    where = f"{where} ({kind})" if f"({kind})" not in where else where
+    try:
+        return model.model_validate(table)
+    except ValidationError as exc:
+        raise _fault_error(exc, model, where) from None
+
+
+def _fault_error(exc: ValidationError, model: type[_Fault], where: str) -> FaultError:
+    errors = exc.errors()
+    # an unknown key first: a misspelt key also shows up as "missing required key"
+    err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
+    loc = [p for p in err["loc"] if isinstance(p, str)]
+    key = loc[0] if loc else ""
+    kind = err["type"]
+    got = err.get("input")
+    got_s = f", got {got!r}" if not isinstance(got, dict) else ""
+    keys = [k for k in model.model_fields if k != "kind"]
+    if kind == "extra_forbidden":
+        return FaultError(where, f"unknown key {key!r}",
+                          _did_you_mean(key, keys) or f"known keys: {', '.join(keys)}")
+    if kind == "missing":
+        return FaultError(where, f"missing required key {key!r}", f"add {key}=…")
+    ctx = err.get("ctx") or {}
+    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+        bound = {"greater_than": "> ", "greater_than_equal": ">= ", "less_than": "< ",
+                 "less_than_equal": "<= "}[kind] + str(next(iter(ctx.values()), ""))
+        return FaultError(where, f"{key} must be {bound}{got_s}", f"use a value {bound}")
+    if kind == "literal_error":
+        opts = re.findall(r"'([^']+)'", str(ctx.get("expected", "")))
+        return FaultError(where, f"{key} must be one of {', '.join(opts)}{got_s}",
+                          _did_you_mean(str(got), opts))
+    if kind == "too_short":
+        return FaultError(where, f"{key} must list at least one value", f"e.g. {key}=[20, 25]")
+    if kind == "finite_number":
+        return FaultError(where, f"{key} must be a finite number", "give a finite value")
+    msg = _one_line(err["msg"]).removeprefix("Value error, ").rstrip(".")
+    if kind in ("float_parsing", "float_type", "bool_parsing", "bool_type", "string_type"):
+        return FaultError(where, f"{key}: {msg}{got_s}", "")
+    prefix = f"{key}: " if key else ""
+    return FaultError(where, prefix + msg, "")
+
+
+def parse_fault_tables(tables: Any) -> list[_Fault]:
+    """The topology's ``faults`` array → typed specs (errors name ``faults[n]``)."""
+    if not isinstance(tables, list):
+        raise FaultError("faults", "must be an array of tables", "use [[faults]] tables")
+    out = []
+    for n, t in enumerate(tables):
+        if isinstance(t, _Fault):
+            out.append(t)
+            continue
+        try:
+            out.append(validate_fault(t, f"faults[{n}]"))
+        except FaultError as exc:
+            exc.index = n
+            raise
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# time, edges, and the network timeline
+
+
+def tick_of(t: float, dt: float) -> int:
+    """The first tick at or after time t: ``ceil(t / dt)`` (a 1e-6-tick tolerance for rounding)."""
+    return max(0, math.ceil(t / dt - 1e-6))
+
+
+def parse_edge(text: str) -> Edge:
+    m = _EDGE.match(text)
+    if not m:
+        raise ValueError(f"edge {text!r} is not of the form \"A->B\"")
+    return m.group(1), m.group(2)
+
+
+def edge_str(e: Edge) -> str:
+    return f"{e[0]}->{e[1]}"
+
+
+def edge_sets(topology: Topology) -> dict[str, list[Edge]]:
+    """Every named edge set: ``"graph"`` (= ``[graph] edges``) and each ``[graph.sets]`` entry."""
+    sets = {GRAPH_SET: topology.effective_edges()}
+    if topology.estimator.kind == "centralized":
+        return sets  # the centralized baseline reads the leader directly; no graph to switch
+    for name, edges in topology.graph.sets.items():
+        sets[name] = [parse_edge(e) for e in edges]
+    return sets
+
+
+def _switch_edges(topology: Topology, f: TopologyFault) -> tuple[str, list[Edge]]:
+    if isinstance(f.to, str):
+        return f.to, edge_sets(topology)[f.to]
+    return "inline", [parse_edge(e) for e in f.to]
+
+
+def potential_edges(topology: Topology) -> list[Edge]:
+    """Every link that can exist during the run: ``[graph] edges``, every set, inline switches.
+
+    A robot host subscribes to its in-neighbours over these links (the link filter drops the
+    messages of links that do not exist at the time). Without sets and switches this is exactly
+    :meth:`Topology.effective_edges`.
+    """
+    out: list[Edge] = []
+    seen: set[Edge] = set()
+    groups = list(edge_sets(topology).values())
+    groups += [_switch_edges(topology, f)[1] for f in topology.faults
+               if isinstance(f, TopologyFault)]
+    for group in groups:
+        for e in group:
+            if e not in seen:
+                seen.add(e)
+                out.append(e)
+    return out
+
+
+def select_links(sel: str | tuple[str, ...], universe: Sequence[Edge]) -> list[Edge]:
+    """The links a selector names (``"*"`` = every potential link)."""
+    if sel == "*":
+        return list(universe)
+    return [parse_edge(e) for e in sel]
+
+
+@dataclass(frozen=True, slots=True)
+class Switch:
+    """A topology switch: from ``tick`` (time ``t``) the existing links are ``edges``."""
+
+    tick: int
+    t: float
+    name: str
+    edges: tuple[Edge, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEvent:
+    """``link_down`` / ``link_up`` of ``links`` from ``tick``."""
+
+    tick: int
+    t: float
+    kind: Literal["link_down", "link_up"]
+    links: tuple[Edge, ...]
+
+
+@dataclass(frozen=True)
+class NetworkTimeline:
+    """The deterministic part of the network schedule: which links exist and which are down.
+
+    ``switches[0]`` is the initial edge set (tick 0, name ``"graph"``). Events at the same tick
+    apply in file order (``[[faults]]`` first, then ``--fault`` options).
+    """
+
+    universe: tuple[Edge, ...]
+    switches: tuple[Switch, ...]
+    events: tuple[LinkEvent, ...]
+
+    def change_ticks(self) -> list[int]:
+        return sorted({s.tick for s in self.switches} | {e.tick for e in self.events})
+
+    def epoch(self, k: int) -> int:
+        """Index of the edge set in force at tick k (0 before the first switch)."""
+        n = 0
+        for i, s in enumerate(self.switches):
+            if s.tick <= k:
+                n = i
+        return n
+
+    def state_at(self, k: int) -> tuple[frozenset[Edge], frozenset[Edge]]:
+        """(links that exist, links that are down) at tick k, after every event at k."""
+        existing = frozenset(self.switches[self.epoch(k)].edges)
+        down: set[Edge] = set()
+        for ev in self.events:
+            if ev.tick <= k:
+                if ev.kind == "link_down":
+                    down.update(ev.links)
+                else:
+                    down.difference_update(ev.links)
+        return existing, frozenset(down)
+
+    def usable_at(self, k: int) -> list[Edge]:
+        existing, down = self.state_at(k)
+        return [e for e in self.universe if e in existing and e not in down]
+
+
+def network_timeline(topology: Topology) -> NetworkTimeline:
+    dt = topology.sim.dt
+    universe = potential_edges(topology)
+    switches = [Switch(0, 0.0, GRAPH_SET, tuple(topology.effective_edges()))]
+    tops = [(tick_of(f.at, dt), n, f) for n, f in enumerate(topology.faults)
+            if isinstance(f, TopologyFault)]
+    for tick, _, f in sorted(tops, key=lambda x: (x[0], x[1])):
+        name, edges = _switch_edges(topology, f)
+        switches.append(Switch(tick, tick * dt, name, tuple(edges)))
+    events: list[tuple[int, int, LinkEvent]] = []
+    for n, f in enumerate(topology.faults):
+        if isinstance(f, LinkDownFault | LinkUpFault):
+            links = tuple(select_links(f.links, universe))
+            tick = tick_of(f.at, dt)
+            events.append((tick, n, LinkEvent(tick, tick * dt, f.kind, links)))
+            if isinstance(f, LinkDownFault) and f.end is not None:
+                t_up = tick_of(f.end, dt)
+                events.append((t_up, n, LinkEvent(t_up, t_up * dt, "link_up", links)))
+    events.sort(key=lambda x: (x[0], x[1]))
+    return NetworkTimeline(tuple(universe), tuple(switches), tuple(e for _, _, e in events))
+
+
+# ----------------------------------------------------------------------------------------------
+# validation against the topology
+
+
+def check_faults(topology: Topology) -> None:
+    """Semantic checks of ``topology.faults`` and ``[graph.sets]``: unknown robots, links, sets.
+
+    Raises :class:`FaultError` (``where`` names the fault, ``index`` its position).
+    """
+    ids = topology.robot_ids
+    idset = set(ids)
+    leader = topology.leader_id
+    for name, edges in topology.graph.sets.items():
+        where = f"graph.sets.{name}"
+        if name == GRAPH_SET:
+            raise FaultError(where, f"the set name {GRAPH_SET!r} is reserved for [graph] edges",
+                             "choose another name")
+        _check_edge_list(edges, where, ids, leader)
+    sets = edge_sets(topology)
+    centralized = topology.estimator.kind == "centralized"
+    # edge sets first: the potential links (needed by the link checks) are built from them
+    for n, f in enumerate(topology.faults):
+        if not isinstance(f, TopologyFault):
+            continue
+        where = f"faults[{n}] ({f.kind})"
+        if centralized:
+            raise FaultError(
+                where, "estimator.kind = \"centralized\" reads the leader directly; "
+                "it has no graph to switch", "remove the topology fault", index=n)
+        if isinstance(f.to, str):
+            if f.to not in sets:
+                raise FaultError(
+                    where, f"unknown edge set {f.to!r}",
+                    _did_you_mean(f.to, sets)
+                    or f"declare it under [graph.sets]; known: {', '.join(sets)}", index=n)
+        else:
+            try:
+                _check_edge_list(list(f.to), f"{where}.to", ids, leader)
+            except FaultError as exc:
+                exc.index = n
+                raise
+    universe = potential_edges(topology)
+    uset = set(universe)
+    for n, f in enumerate(topology.faults):
+        where = f"faults[{n}] ({f.kind})"
+        links = getattr(f, "links", "*")
+        for e in () if links == "*" else links:
+            src, dst = parse_edge(e)
+            for end in (src, dst):
+                if end not in idset:
+                    raise FaultError(
+                        where, f"link {e!r} names unknown robot {end!r}",
+                        _did_you_mean(end, ids) or f"known robots: {', '.join(ids)}", index=n)
+            if (src, dst) not in uset:
+                known = ", ".join(edge_str(x) for x in universe)
+                raise FaultError(
+                    where, f"link {e!r} is in no edge set, it never carries messages",
+                    f"use one of {known} or \"*\"", index=n)
+        robots: Iterable[str] = ()
+        if isinstance(f, CrashFault | ImpulseFault):
+            robots = (f.robot,)
+        elif isinstance(f, LateralFault) and f.robots != "*":
+            robots = f.robots
+        for r in robots:
+            if r not in idset:
+                raise FaultError(where, f"unknown robot {r!r}",
+                                 _did_you_mean(r, ids) or f"known robots: {', '.join(ids)}",
+                                 index=n)
+
+
+def _check_edge_list(edges: Sequence[str], where: str, ids: Sequence[str], leader: str) -> None:
+    for m, e in enumerate(edges):
+        w = f"{where}[{m}]"
+        try:
+            src, dst = parse_edge(e)
+        except ValueError as exc:
+            raise FaultError(w, str(exc), 'write edges as "R0->R1"') from None
+        for end in (src, dst):
+            if end not in ids:
+                raise FaultError(w, f"edge {e!r} names unknown robot {end!r}",
+                                 _did_you_mean(end, ids) or f"known robots: {', '.join(ids)}")
+        if src == dst:
+            raise FaultError(w, f"self-loop {e!r}", "remove it (a_ii = 0)")
+        if dst == leader:
+            raise FaultError(w, f"edge {e!r} points into the leader",
+                             "the leader listens to no one; remove the edge")
+
+
+def fault_warnings(topology: Topology) -> list[str]:
+    """One-line warnings: edge sets the schedule produces without a spanning tree, and faults
+    that never take effect because they start after the run ends."""
+    out: list[str] = []
+    dt, duration = topology.sim.dt, topology.sim.duration
+    tl = network_timeline(topology)
+    leader, ids = topology.leader_id, topology.robot_ids
+    for k in tl.change_ticks():
+        if k == 0 and not tl.events and len(tl.switches) == 1:
+            continue  # the initial graph is checked (as an error) by the topology itself
+        usable = tl.usable_at(k)
+        missing = graphs.unreachable_from(leader, usable, ids)
+        if missing:
+            what = [f"topology → {s.name}" for s in tl.switches if s.tick == k and s.tick > 0]
+            what += [f"{e.kind} {', '.join(edge_str(x) for x in e.links)}"
+                     for e in tl.events if e.tick == k]
+            out.append(
+                f"faults: at t = {k * dt:g} s ({'; '.join(what)}) the leader {leader} has no path "
+                f"to {', '.join(missing)} (no directed spanning tree) until the links come back"
+            )
+    for n, f in enumerate(topology.faults):
+        t0 = getattr(f, "start", None)
+        if t0 is None:
+            at = getattr(f, "at", None)
+            t0 = min(at) if isinstance(at, tuple) else at
+        if t0 is not None and tick_of(t0, dt) > topology.ticks:
+            out.append(f"faults[{n}] ({f.kind}): starts at t = {t0:g} s, after the run ends "
+                       f"({duration:g} s); it has no effect")
+    return out
+
+
+def has_kind(topology: Topology, kinds: Sequence[str]) -> bool:
+    return any(f.kind in kinds for f in topology.faults)
+
+
+# ----------------------------------------------------------------------------------------------
+# seeded randomness, identical in every process
+
+
+def stable_key(*labels: str | int) -> list[int]:
+    """A list of 32-bit words from a stable hash of ``labels`` (never Python's salted hash())."""
+    h = hashlib.blake2b("\x1f".join(map(str, labels)).encode(), digest_size=16).digest()
+    return [int.from_bytes(h[i : i + 4], "little") for i in range(0, 16, 4)]
+
+
+def rng_for(seed: int, *labels: str | int) -> np.random.Generator:
+    """A counter-based generator (Philox) keyed by the run's seed and ``labels``.
+
+    Two processes asking for the same (seed, labels) draw the same numbers, whatever else either
+    of them drew before: every stream is its own key, nothing depends on call order.
+    """
+    ss = np.random.SeedSequence([seed & 0xFFFFFFFF, seed >> 32, *stable_key(*labels)])
+    return np.random.Generator(np.random.Philox(ss))
