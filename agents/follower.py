@@ -7,6 +7,12 @@ leader's state if pinned); ``centralized`` — the leader's state read directly 
 Tracking law (``[follower] controller``): ``pd`` — eqs. (61) + (69) with the named 1/Ω guard;
 ``p`` — the same with K2 = 0 (ablation); ``kanayama`` — the non-singular Kanayama law.
 Ω̇ and u̇_y of eq. (69) are one-step backward differences (zero on the first tick).
+
+Neighbours: the follower uses whatever its host delivers in ``obs.inputs`` — a_i0 = 1 (pinned)
+iff the leader's id is in the inputs, a_ij = 1 for every other id there, taken in the topology's
+robot order. The host hands it only links that exist and are up (topology switches and link
+faults change them during a run, see :mod:`swarmrt.node`); without faults that is exactly its
+in-neighbours in ``[graph] edges``.
 """
 
 from __future__ import annotations
@@ -41,9 +47,8 @@ class FollowerAgent(Agent):
         self._kind = est.kind
         self._egains = est.gains()
         self._init = est.init
-        nbrs = topology.in_neighbours()[robot.id]
-        self._pinned = self._leader in nbrs
-        self._peers = [j for j in nbrs if j != self._leader]
+        # every robot that could be a peer, in robot order (a fixed order of the sum in ξ_i)
+        self._peer_order = [j for j in topology.robot_ids if j not in (self._leader, robot.id)]
         fol = topology.follower
         self._controller = fol.controller
         self._k1, self._k2, self._k3 = fol.k1, (0.0 if fol.controller == "p" else fol.k2), fol.k3
@@ -69,16 +74,16 @@ class FollowerAgent(Agent):
 
     def _estimate(self, obs: Observation) -> tuple[State5, EstimatorRate]:
         inputs = obs.inputs
+        peers = [inputs[j] for j in self._peer_order if j in inputs]
         if self._kind == "distributed":
-            leader = inputs.get(self._leader) if self._pinned else None
-            peers = [inputs[j] for j in self._peers if j in inputs]
+            leader = inputs.get(self._leader)
             return self._z, distributed_derivative(self._z, leader, peers, self._egains)
         if self._kind == "centralized":
             if self._leader in inputs:
                 z = inputs[self._leader]
                 return z, centralized_estimate(z)
             return self._z, EstimatorRate(dz=unicycle_rate(self._z), xi=_ZERO5)
-        refs = [inputs[j] for j in (self._peers + ([self._leader] if self._pinned else [])) if j in inputs]
+        refs = peers + ([inputs[self._leader]] if self._leader in inputs else [])
         if refs:
             return consensus_estimate(refs)
         return self._z, EstimatorRate(dz=unicycle_rate(self._z), xi=_ZERO5)

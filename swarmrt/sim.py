@@ -9,6 +9,11 @@ One tick k:
 2. the recorder writes row k;
 3. every published message goes to the publisher's out-neighbours (arrival for tick k+1);
 4. the plant integrates the commands of tick k (not after the last tick).
+
+Faults: network faults go through :class:`~swarmrt.linkfault.FaultyLinks` (the nodes' link filter,
+built from ``topology.faults`` unless a ``link_filter`` is passed), pose disturbances through
+:meth:`~swarmrt.plant.Plant.disturb` at the start of each tick; ``crash`` faults need processes
+(``swarmrt up``) and are refused here. ``summary.json["faults"]`` has the counters.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from typing import Any
 from swarmrt.agent import Output, make_agent
 from swarmrt.control.graph import out_neighbours
 from swarmrt.control.kinematics import Pose
+from swarmrt.faults import PROCESS_KINDS
+from swarmrt.linkfault import FaultyLinks, fault_summary, link_counters
 from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
@@ -51,11 +58,21 @@ def run_sim(
     on_tick: OnTick | None = None,
 ) -> SimResult:
     """Simulate ``topology`` in this process and write ``timeseries.csv`` + ``summary.json``."""
+    crash = [f for f in topology.faults if f.kind in PROCESS_KINDS]
+    if crash:
+        raise ValueError(f"{crash[0].kind} faults stop and start robot processes: run them with "
+                         "`swarmrt up` (the in-process simulator has no processes)")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     ids = topology.robot_ids
-    nbrs = topology.in_neighbours()
-    outs = out_neighbours(topology.effective_edges(), ids)
+    links: FaultyLinks | None = None
+    if link_filter is None:
+        links = FaultyLinks(topology)
+        link_filter = links
+        nbrs, outs = links.in_neighbours(), links.out_neighbours()
+    else:
+        nbrs = topology.in_neighbours()
+        outs = out_neighbours(topology.effective_edges(), ids)
     nodes = {
         r.id: RobotNode(make_agent(r, topology, base_dir), r.id, nbrs[r.id], link_filter)
         for r in topology.robots
@@ -73,6 +90,7 @@ def run_sim(
         every = max(1, ticks // 200)
         for k in range(ticks + 1):
             t = k * dt
+            plant.disturb(k)
             step_out: dict[str, Output] = {}
             for rid in ids:
                 step_out[rid] = nodes[rid].step(k, t, plant.poses[rid])
@@ -93,8 +111,11 @@ def run_sim(
     finally:
         recorder.close()
     wall = time.perf_counter() - t0
+    faults = fault_summary(topology, link_counters(nodes.values()), links,
+                           disturbances=plant.applied)
     summary = build_summary(
-        run_dir, topology, topology_path, mode="sim", clock="lockstep", wall_time_s=wall
+        run_dir, topology, topology_path, mode="sim", clock="lockstep", wall_time_s=wall,
+        extra={"faults": faults},
     )
     write_json_atomic(run_dir / SUMMARY, summary)
     return SimResult(run_dir=run_dir, summary=summary)

@@ -22,6 +22,13 @@ from swarmrt.control.estimator import EstimatorGains
 from swarmrt.control.follower import OmegaGuard
 from swarmrt.control.leader import LeaderGains
 from swarmrt.expr import ExprError, compile_expr
+from swarmrt.faults import (
+    FaultError,
+    FaultSpec,
+    check_faults,
+    parse_fault_string,
+    parse_fault_tables,
+)
 
 ROBOT_ID = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 EDGE = re.compile(r"^\s*([^\s\->]+)\s*->\s*([^\s\->]+)\s*$")
@@ -156,9 +163,13 @@ class RobotSpec(_Strict):
 
 
 class GraphSection(_Strict):
-    """``[graph]``: directed edges ``"A->B"`` meaning B receives from A."""
+    """``[graph]``: directed edges ``"A->B"`` meaning B receives from A.
+
+    ``[graph.sets]``: named edge sets that ``topology`` faults switch to (:mod:`swarmrt.faults`).
+    """
 
     edges: list[str] = Field(default_factory=list)
+    sets: dict[str, list[str]] = Field(default_factory=dict)
 
 
 class MetricsSection(_Strict):
@@ -188,7 +199,7 @@ class Topology(_Strict):
     graph: GraphSection = GraphSection()
     metrics: MetricsSection = MetricsSection()
     paper: PaperSection = PaperSection()
-    faults: list[dict[str, Any]] = Field(default_factory=list)
+    faults: list[FaultSpec] = Field(default_factory=list)
 
     # --- derived views, computed on demand (the model stays the single source of truth) ---
 
@@ -244,6 +255,7 @@ def parse_edge(text: str) -> tuple[str, str]:
 def load_topology(
     path: str | Path,
     overrides: Sequence[str] = (),
+    faults: Sequence[str] = (),
     *,
     agents: bool = False,
 ) -> Topology:
@@ -252,6 +264,7 @@ def load_topology(
     ``agents``: also resolve every robot's agent (:func:`check_agents`; imports ``file.py:Class``
     agents, relative to the file's folder).
 
+    ``faults``: ``--fault 'KIND key=value …'`` strings, appended to the file's ``[[faults]]``.
     """
     p = Path(path)
     try:
@@ -260,7 +273,7 @@ def load_topology(
         raise TopologyError(p, "", "file not found", "check the path") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise TopologyError(p, "", f"cannot read the file ({exc})", "") from None
-    topo = parse_topology(text, p, overrides)
+    topo = parse_topology(text, p, overrides, faults)
     if agents:
         check_agents(topo, p, text, p.parent)
     return topo
@@ -287,6 +300,7 @@ def parse_topology(
     text: str,
     path: str | Path | None = None,
     overrides: Sequence[str] = (),
+    faults: Sequence[str] = (),
 ) -> Topology:
     """Parse TOML ``text``, apply ``overrides`` and validate (``path`` names it in messages)."""
     try:
@@ -298,6 +312,8 @@ def parse_topology(
         problem = re.sub(r"\s*\(at line \d+, column \d+\)", "", msg)
         fix = next((f for start, f in _TOML_FIXES if problem.startswith(start)),
                    "fix the TOML syntax (https://toml.io)")
+        problem = re.sub(r"^Cannot declare \('([^']*)',\) twice", r"[\1] is declared twice",
+                         problem)
         raise TopologyError(path, where, f"TOML syntax error: {problem}", fix) from None
     except RecursionError:
         raise TopologyError(path, "", "TOML syntax error: arrays or tables nested too deeply",
@@ -307,7 +323,7 @@ def parse_topology(
                             "use numbers of ordinary size") from None
     for ov in overrides:
         apply_override(raw, ov, path)
-    return validate_raw(raw, path, text, overrides)
+    return validate_raw(raw, path, text, overrides, cli_faults=faults)
 
 
 def apply_override(raw: dict, assignment: str, path: str | Path | None = None) -> None:
@@ -636,6 +652,8 @@ def _pydantic_error(
         expected = " or ".join(dict.fromkeys(_EXPECTED.get(k, k) for k in same))
         if expected == "a number":
             fix = f"write a number without quotes, e.g. {_example(model, key)}"
+        elif expected == "an integer":
+            fix = f"write a whole number, e.g. {_example(model, key)}"
         elif expected == "a string":
             fix = f"put it in double quotes, e.g. {_example(model, key)}"
         elif expected == "a table" and key in _MODELS:
@@ -653,12 +671,15 @@ def validate_raw(
     path: str | Path | None = None,
     text: str | None = None,
     overrides: Sequence[str] = (),
+    *,
+    cli_faults: Sequence[str] = (),
 ) -> Topology:
     """Validate a raw (already parsed) TOML table into a :class:`Topology`.
 
     ``text`` (the file's text) lets messages give line numbers; ``overrides`` (the ``--set``
     assignments already applied to ``raw``) lets them say when a bad value came from the
     command line.
+    ``cli_faults``: ``--fault`` strings, appended to ``faults`` (their errors name the option).
     """
     if isinstance(raw.get("robots"), list):
         for n, r in enumerate(raw["robots"]):
@@ -667,12 +688,39 @@ def validate_raw(
                 raise TopologyError(path, f"robots[{n}]" + (f" (line {line})" if line else ""),
                                     f"each robot must be a table, got {_describe(r)}",
                                     "write one [[robots]] table per robot with id, role and pose")
+    n_file = len(raw["faults"]) if isinstance(raw.get("faults"), list) else 0
+    try:
+        if cli_faults:
+            raw = {**raw, "faults": [*raw.get("faults", []), *map(parse_fault_string, cli_faults)]}
+        if "faults" in raw:
+            raw = {**raw, "faults": parse_fault_tables(raw["faults"])}
+    except FaultError as exc:
+        raise _fault_error(exc, path, text, cli_faults, n_file) from None
     try:
         topo = Topology.model_validate(raw)
     except ValidationError as exc:
         raise _pydantic_error(exc, raw, path, text, overrides) from None
     _check_semantics(topo, path, text)
+    try:
+        check_faults(topo)
+    except FaultError as exc:
+        raise _fault_error(exc, path, text, cli_faults, n_file) from None
     return topo
+
+
+def _fault_error(
+    exc: FaultError, path, text, cli_faults: Sequence[str], n_file: int
+) -> TopologyError:
+    """A :class:`FaultError` as a one-line TopologyError naming the fault's line or option."""
+    where, i = exc.where, exc.index
+    if i is not None and i >= n_file:
+        cli = " ".join(cli_faults[i - n_file].split())
+        where = re.sub(rf"^faults\[{i}\]( \([a-z_]+\))?", lambda _: f"--fault {cli!r}", where)
+    elif i is not None:
+        line = _line_of(text, ["faults", i])
+        if line:
+            where += f" (line {line})"
+    return TopologyError(path, where, exc.problem, exc.fix)
 
 
 def _at(text: str | None, loc: Sequence[str | int], label: str | None = None) -> str:
