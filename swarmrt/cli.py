@@ -41,14 +41,30 @@ def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
     return typer.Exit(code)
 
 
-def load_or_exit(path: Path, overrides: list[str] | None = None, duration: float | None = None) -> Topology:
+def load_or_exit(path: Path, overrides: list[str] | None = None, duration: float | None = None,
+                 faults: list[str] | None = None) -> Topology:
     ov = list(overrides or [])
     if duration is not None:
         ov.append(f"sim.duration={duration!r}")
     try:
-        return load_topology(path, ov, agents=True)
+        return load_topology(path, ov, faults or (), agents=True)
     except TopologyError as exc:
         raise fail(str(exc)) from None
+
+
+FaultOpt = Annotated[
+    list[str] | None,
+    typer.Option("--fault", help="Inject a fault, 'KIND key=value …' (repeatable), e.g. "
+                 "'loss links=* rate=0.3', 'delay links=R1->R2 ms=100 start=10 end=30'"),
+]
+
+
+def warn_faults(topo: Topology) -> None:
+    """Print the fault schedule's warnings (e.g. a switch that breaks the spanning tree)."""
+    from swarmrt.faults import fault_warnings
+
+    for w in fault_warnings(topo):
+        err_console.print(f"[bold yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
 
 
 def _version(value: bool) -> None:
@@ -65,9 +81,12 @@ def _main(
 
 
 @app.command()
-def validate(topology: TopologyArg, set_: SetOpt = None) -> None:
-    """Check a scenario file: exit 0 when valid, exit 2 with one line naming the problem."""
-    topo = load_or_exit(topology, set_)
+def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None) -> None:
+    """Check a scenario file: exit 0 when valid, exit 2 with one line naming the problem.
+
+    Fault schedules that break the spanning tree are warnings (stderr), not errors."""
+    topo = load_or_exit(topology, set_, faults=fault)
+    warn_faults(topo)
     console.print(
         f"{topology}: ok — {len(topo.robots)} robots ({topo.leader_id} leads), "
         f"{len(topo.graph.edges)} edges, {topo.sim.duration:g} s at dt = {topo.sim.dt:g} s",
@@ -82,6 +101,7 @@ def sim(
     duration: Annotated[float | None, typer.Option(help="Override sim.duration [s]")] = None,
     out: Annotated[Path | None, typer.Option(help="Run folder (default runs/<timestamp>-<name>/)")] = None,
     set_: SetOpt = None,
+    fault: FaultOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
 ) -> None:
     """Run the scenario in one process (the reference for every other runtime)."""
@@ -89,7 +109,11 @@ def sim(
     from swarmrt.run import default_run_dir
     from swarmrt.sim import run_sim
 
-    topo = load_or_exit(topology, set_, duration)
+    topo = load_or_exit(topology, set_, duration, fault)
+    warn_faults(topo)
+    crash = [f for f in topo.faults if f.kind == "crash"]
+    if crash:
+        raise fail("crash faults stop and restart robot processes; run them with `swarmrt up`")
     run_dir = out or default_run_dir(topo)
     started = time.perf_counter()
     show = progress and sys.stderr.isatty()
@@ -102,7 +126,25 @@ def sim(
         result = run_sim(topo, run_dir, topology_path=topology, progress=progress_cb,
                          base_dir=topology.parent)
     console.print(metrics_table(result.summary, topo))
+    if topo.faults:
+        console.print(fault_line(result.summary), highlight=False)
     console.print(f"run folder: {result.run_dir}", highlight=False)
+
+
+def fault_line(summary: dict) -> str:
+    """One line of ``summary.faults``: estimate messages sent, delivered, dropped, delayed."""
+    f = summary.get("faults") or {}
+    t = f.get("total") or {}
+    frac = t.get("drop_fraction")
+    line = (f"faults: {len(f.get('specs', []))} — estimates sent {t.get('sent')}, delivered "
+            f"{t.get('delivered')}, dropped {t.get('dropped')}"
+            + (f" ({100 * frac:.1f} %)" if frac is not None else "")
+            + f", delayed {t.get('delayed')}")
+    if f.get("topology_switches"):
+        line += f", {len(f['topology_switches'])} topology switch(es)"
+    if f.get("disturbances"):
+        line += f", {len(f['disturbances'])} disturbance(s)"
+    return line
 
 
 ClockOpt = Annotated[str, typer.Option("--clock", help="lockstep (deterministic) or realtime (wall clock at 1/dt)")]
@@ -203,6 +245,65 @@ def router(ctx: typer.Context) -> None:
     from swarmrt.runtime.router import main as router_main
 
     raise typer.Exit(router_main(list(ctx.args)))
+
+
+@app.command()
+def sweep(
+    topology: TopologyArg,
+    param: Annotated[list[str] | None, typer.Option(
+        "--param", help="KEY=V1,V2,… (repeatable): a --set key, fault.KIND.KEY, or a {NAME} "
+        "placeholder of a --fault template; the sweep runs the cross product")] = None,
+    fault: Annotated[list[str] | None, typer.Option(
+        "--fault", help="A fault for every run, 'KIND key=value …'; may hold {NAME} "
+        "placeholders filled by --param NAME=…")] = None,
+    set_: SetOpt = None,
+    runtime: Annotated[str, typer.Option(
+        help="sim (in-process) or up (processes over Zenoh)")] = "sim",
+    repeat: Annotated[int, typer.Option(help="Runs per point; repeat r uses sim.seed + r")] = 1,
+    jobs: Annotated[int | None, typer.Option(
+        help="Runs at once (default: core count for sim, 1 for up)")] = None,
+    out: Annotated[Path | None, typer.Option(
+        help="Sweep folder (default runs/sweep-<time>-<name>/)")] = None,
+    plots: Annotated[bool, typer.Option(
+        help="Write PNG plots of each metric against each parameter")] = True,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+) -> None:
+    """Run a parameter sweep and write sweep.json, sweep.csv and plots (see swarmrt/sweep.py)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from swarmrt.sweep import SweepError, run_sweep
+
+    if runtime not in ("sim", "up"):
+        raise fail(f"--runtime {runtime!r}: use sim or up")
+    topo = load_or_exit(topology, set_)
+    folder = out or Path("runs") / f"sweep-{time.strftime('%Y%m%d-%H%M%S')}-{topo.name}"
+    show = progress and sys.stderr.isatty()
+    bar = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                   console=err_console, transient=True, disable=not show)
+    with bar:
+        task = bar.add_task("sweep", total=None, last="")
+
+        def on_done(done: int, total: int, run) -> None:
+            status = "ok" if run.ok else f"FAILED: {run.error}"
+            bar.update(task, completed=done, total=total, last=f"#{run.index} {status}")
+            if not show:
+                err_console.print(f"[{done}/{total}] run {run.index} {run.params} {status}",
+                                  highlight=False, markup=False)
+
+        try:
+            result = run_sweep(topology, param or [], faults=fault or [], sets=set_ or [],
+                               runtime=runtime, repeat=repeat, out=folder, jobs=jobs,
+                               plots=plots, progress=on_done)
+        except SweepError as exc:
+            raise fail(str(exc)) from None
+    n, bad = len(result.runs), len(result.failed)
+    console.print(f"sweep: {n} runs, {n - bad} ok, {bad} failed; {len(result.plots)} plots",
+                  highlight=False)
+    console.print(f"sweep folder: {result.out} (sweep.json, sweep.csv, plots/)", highlight=False)
+    if bad:
+        raise fail(f"{bad} of {n} runs failed; first: run {result.failed[0].index}: "
+                   f"{result.failed[0].error}", code=1)
 
 
 def main() -> None:

@@ -343,7 +343,7 @@ def _did_you_mean(word: str, options: Iterable[str]) -> str:
     return f"did you mean {close[0]!r}?" if close else ""
 
 
-def _split_top(text: str, sep: str) -> list[str]:
+def split_top_level(text: str, sep: str) -> list[str]:
     """Split at ``sep`` (a comma, or whitespace for ``" "``) outside brackets and quotes."""
     out, buf, depth, quote = [], [], 0, ""
     for ch in text:
@@ -375,7 +375,7 @@ def parse_value(text: str) -> Any:
     except tomllib.TOMLDecodeError:
         pass
     if len(text) >= 2 and text[0] == "[" and text[-1] == "]":
-        return [parse_value(item) for item in _split_top(text[1:-1], ",")]
+        return [parse_value(item) for item in split_top_level(text[1:-1], ",")]
     if len(text) >= 2 and text[0] == text[-1] and text[0] in "\"'":
         return text[1:-1]
     return text
@@ -384,7 +384,7 @@ def parse_value(text: str) -> Any:
 def parse_fault_string(text: str) -> dict[str, Any]:
     """``'KIND key=value …'`` → the raw table ``{"kind": KIND, key: value, …}`` (not validated)."""
     where = f"--fault {' '.join(text.split())!r}"
-    tokens = _split_top(text, " ")
+    tokens = split_top_level(text, " ")
     if not tokens:
         raise FaultError(where, "empty fault",
                          "write 'KIND key=value …', e.g. 'loss links=* rate=0.3'")
