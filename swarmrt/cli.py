@@ -34,6 +34,12 @@ SetOpt = Annotated[
 ]
 
 
+ReportFlag = Annotated[
+    bool,
+    typer.Option("--report", help="At the end, write figures and report.md into the run folder"),
+]
+
+
 def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
     """Print a one-line error and return the Exit to raise."""
     # a Text, not markup: messages quote user input, which may contain "[/]" or ":emoji:"
@@ -103,6 +109,7 @@ def sim(
     set_: SetOpt = None,
     fault: FaultOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+    report_: ReportFlag = False,
 ) -> None:
     """Run the scenario in one process (the reference for every other runtime)."""
     from swarmrt.console import metrics_table, sim_progress
@@ -129,6 +136,8 @@ def sim(
     if topo.faults:
         console.print(fault_line(result.summary), highlight=False)
     console.print(f"run folder: {result.run_dir}", highlight=False)
+    if report_:
+        write_report(result.run_dir, topo)
 
 
 def fault_line(summary: dict) -> str:
@@ -304,6 +313,33 @@ def sweep(
     if bad:
         raise fail(f"{bad} of {n} runs failed; first: run {result.failed[0].index}: "
                    f"{result.failed[0].error}", code=1)
+
+
+def write_report(run_dir: Path, topology: Topology | None = None) -> Path:
+    """:func:`swarmrt.report.run_report` for the commands (``report``, ``sim --report``,
+    ``up --report``): prints the page's path; a one-line error and exit 2 when it cannot."""
+    from swarmrt.report import ReportError, run_report
+
+    try:
+        page = run_report(run_dir, topology)
+    except ReportError as exc:
+        raise fail(str(exc)) from None
+    console.print(f"report: {page}", highlight=False)
+    return page
+
+
+@app.command(name="report")
+def report_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="Run folder written by swarmrt sim/up")],
+    topology: Annotated[Path | None, typer.Option(
+        help="Scenario file; default: the one recorded in summary.json")] = None,
+    set_: SetOpt = None,
+) -> None:
+    """Figures (PNG, like the paper's Figs. 6–15) and a Markdown page of a finished run:
+    RUN_DIR/figures/*.png and RUN_DIR/report.md."""
+    if set_ and topology is None:
+        raise fail("--set needs --topology (the topology recorded in the run has its overrides)")
+    write_report(run_dir, load_or_exit(topology, set_) if topology is not None else None)
 
 
 def main() -> None:
