@@ -366,6 +366,35 @@ def _peak(run: RunData, key: str) -> tuple[float, str, float]:
     return best
 
 
+def fault_events(topo: Topology) -> list[tuple[float, str]]:
+    """(time [s], label) of every scheduled fault instant: ``at`` times, window starts (> 0) and
+    ends, as written in ``[[faults]]`` (what was scheduled, not what a host reported)."""
+    out: list[tuple[float, str]] = []
+    for f in topo.faults:
+        d = f.model_dump() if hasattr(f, "model_dump") else dict(f)
+        kind = str(d.get("kind", "fault"))
+        at = d.get("at")
+        for t in at if isinstance(at, list | tuple) else ([] if at is None else [at]):
+            out.append((float(t), kind))
+        if d.get("start"):
+            out.append((float(d["start"]), f"{kind} starts"))
+        if d.get("end") is not None:
+            out.append((float(d["end"]), f"{kind} ends"))
+    return sorted(out)
+
+
+def _mark_faults(axes: Sequence[Axes], run: RunData) -> None:
+    """Dotted vertical lines at the fault instants, labelled on the first axes."""
+    events = [(t, lab) for t, lab in fault_events(run.topology) if t <= float(run.t[-1])]
+    for n, (t, lab) in enumerate(events):
+        for ax in axes:
+            ax.axvline(t, color="#7f7f7f", ls=":", lw=1.1, zorder=1)
+        if len(events) <= 12:
+            axes[0].annotate(lab, (t, 1.0), xycoords=("data", "axes fraction"),
+                             xytext=(2, -10 - 9 * (n % 3)), textcoords="offset points",
+                             fontsize=7, color="0.3")
+
+
 # ----------------------------------------------------------------------------------------------
 # figures (each returns None when the run has nothing to show for it)
 
@@ -634,6 +663,7 @@ def fig_tracking_errors(run: RunData) -> Figure:
     axes[1].set_ylabel("|wrap(θ_i − θ_r)| [rad] (log)")
     axes[1].set_title("heading error, wrapped to (−π, π]", fontsize=9)
     _legend(axes[0], run, loc="upper right", ncol=4)
+    _mark_faults(axes, run)
     return _finish(fig, run, "Tracking error of every robot against its desired point "
                    "(cf. paper Fig. 14)", axes)
 
@@ -700,7 +730,8 @@ def fig_total_error(run: RunData) -> Figure | None:
     ax.set_ylabel("E(t) [m, rad mixed]" + (" (log)" if log else ""))
     ax.set_title("E(t) = (Σ_followers |x_i − x_r − Δx_i|² + |y_i − y_r − Δy_i|² + "
                  "wrap(θ_i − θ_r)²)^½  (§4.4)", fontsize=9)
-    ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
+    ax.legend(fontsize=8, loc="best" if run.topology.faults else "upper right", framealpha=0.9)
+    _mark_faults(axes, run)
     return _finish(fig, run, "Total formation error E(t)", axes)
 
 
@@ -817,8 +848,22 @@ def _facts(run: RunData) -> list[str]:
                      f"(ω_min = {topo.follower.omega_min:g} rad/s)"),
         ("graph", ", ".join(f"{a}→{b}" for a, b in topo.effective_edges()) or "—"),
         ("seed", f"{topo.sim.seed}"),
+        ("faults", "; ".join(_fault_text(f) for f in topo.faults) or "none"),
     ]
     return [f"- **{k}**: {v}" for k, v in facts]
+
+
+def _fault_text(f: Any) -> str:
+    d = f.model_dump() if hasattr(f, "model_dump") else dict(f)
+    kind = d.pop("kind", "fault")
+    def fmt(v: Any) -> str:
+        if isinstance(v, list | tuple):
+            return "[" + ",".join(fmt(x) for x in v) + "]"
+        return format(v, "g") if isinstance(v, float) else str(v)
+
+    shown = {k: v for k, v in d.items() if v not in (None, False, [], (), "", 0.0)}
+    args = " ".join(f"{k}={fmt(v)}" for k, v in shown.items())
+    return f"{kind} {args}".strip()
 
 
 def write_page(run: RunData, figures: Sequence[tuple[str, str, Path]]) -> Path:

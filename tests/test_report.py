@@ -23,6 +23,7 @@ from swarmrt.report import (
     ReportError,
     chatters,
     continuous_angle,
+    fault_events,
     fig_velocities,
     load_run,
     run_report,
@@ -189,3 +190,9 @@ def test_many_followers_share_one_legend_entry(tmp_path):
         leg = ax.get_legend()
         if leg is not None:
             assert len(leg.get_texts()) <= 6, [t.get_text() for t in leg.get_texts()]
+
+
+def test_fault_instants_are_listed_for_the_figures():
+    topo = load_topology(TRIANGLE, faults=["impulse at=15 robot=R0 dx=2",
+                                           "delay ms=50 start=5 end=10"])
+    assert fault_events(topo) == [(5.0, "delay starts"), (10.0, "delay ends"), (15.0, "impulse")]
