@@ -722,19 +722,23 @@ def fault_warnings(topology: Topology) -> list[str]:
     dt, duration = topology.sim.dt, topology.sim.duration
     tl = network_timeline(topology)
     leader, ids = topology.leader_id, topology.robot_ids
-    for k in tl.change_ticks():
-        if k == 0 and not tl.events and len(tl.switches) == 1:
-            continue  # the initial graph is checked (as an error) by the topology itself
-        usable = tl.usable_at(k)
-        missing = graphs.unreachable_from(leader, usable, ids)
-        if missing:
-            what = [f"topology → {s.name}" for s in tl.switches if s.tick == k and s.tick > 0]
-            what += [f"{e.kind} {', '.join(edge_str(x) for x in e.links)}"
-                     for e in tl.events if e.tick == k]
-            out.append(
-                f"faults: at t = {k * dt:g} s ({'; '.join(what)}) the leader {leader} has no path "
-                f"to {', '.join(missing)} (no directed spanning tree) until the links come back"
-            )
+    changes = [k for k in tl.change_ticks() if k <= topology.ticks]
+    spans: list[tuple[int, list[str]]] = []  # (first tick, followers the leader does not reach)
+    for k in changes:
+        missing = graphs.unreachable_from(leader, tl.usable_at(k), ids)
+        if not spans or spans[-1][1] != missing:
+            spans.append((k, missing))
+    for i, (k, missing) in enumerate(spans):
+        if not missing or (k == 0 and len(changes) == 1):
+            continue  # the initial graph alone is checked (as an error) by the topology itself
+        what = [f"topology → {s.name}" for s in tl.switches if s.tick == k and s.tick > 0]
+        what += [f"{e.kind} {', '.join(edge_str(x) for x in e.links)}"
+                 for e in tl.events if e.tick == k]
+        until = f"t = {spans[i + 1][0] * dt:g} s" if i + 1 < len(spans) else "the end of the run"
+        out.append(
+            f"faults: from t = {k * dt:g} s ({'; '.join(what) or 'start'}) to {until} the leader "
+            f"{leader} has no path to {', '.join(missing)} (no directed spanning tree)"
+        )
     for n, f in enumerate(topology.faults):
         t0 = getattr(f, "start", None)
         if t0 is None:
