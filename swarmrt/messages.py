@@ -73,9 +73,11 @@ def decode(payload: bytes | bytearray | memoryview, expect_kind: str | None = No
         raise BadMessage(f"not msgpack: {type(exc).__name__}") from None
     if not isinstance(msg, dict):
         raise BadMessage("not a map")
-    if msg.get("v") != SCHEMA_VERSION or isinstance(msg.get("v"), bool):
+    if type(msg.get("v")) is not int or msg["v"] != SCHEMA_VERSION:  # not True, not 1.0
         raise BadMessage(f"schema version {msg.get('v')!r} is not {SCHEMA_VERSION}")
     kind = msg.get("kind")
+    if not isinstance(kind, str):  # an unhashable kind (a list, a map) must not reach _CHECKS
+        raise BadMessage("kind must be a string")
     if expect_kind is not None and kind != expect_kind:
         raise BadMessage(f"kind {kind!r} where {expect_kind!r} was expected")
     check = _CHECKS.get(kind)  # type: ignore[arg-type]
