@@ -109,7 +109,10 @@ def _build(node: ast.AST) -> Expr:
     if isinstance(node, ast.Constant):
         if isinstance(node.value, bool) or not isinstance(node.value, int | float):
             raise ExprError(f"only numbers are allowed as constants, not {node.value!r}")
-        c = float(node.value)
+        try:
+            c = float(node.value)
+        except OverflowError:
+            raise ExprError(f"number {_show(str(node.value))} is too large") from None
         return lambda t: c
     if isinstance(node, ast.Name):
         if node.id == "t":

@@ -268,11 +268,14 @@ def load_topology(
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark (some editors) is dropped
     except FileNotFoundError:
         raise TopologyError(p, "", "file not found", "check the path") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TopologyError(p, "", f"cannot read the file ({exc})", "") from None
+    except UnicodeDecodeError as exc:
+        raise TopologyError(p, "", f"cannot read the file ({exc})", "save it as UTF-8") from None
+    except OSError as exc:
+        raise TopologyError(p, "", f"cannot read the file ({exc})",
+                            "check the path and its permissions") from None
     topo = parse_topology(text, p, overrides, faults)
     if agents:
         check_agents(topo, p, text, p.parent)
@@ -309,7 +312,9 @@ def parse_topology(
         msg = str(exc)
         m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
         where = f"line {m.group(1)}, column {m.group(2)}" if m else ""
-        problem = re.sub(r"\s*\(at line \d+, column \d+\)", "", msg)
+        if "(at end of document)" in msg:
+            where = f"end of file (line {text.count(chr(10)) + 1})"
+        problem = re.sub(r"\s*\(at (line \d+, column \d+|end of document)\)", "", msg)
         fix = next((f for start, f in _TOML_FIXES if problem.startswith(start)),
                    "fix the TOML syntax (https://toml.io)")
         problem = re.sub(r"^Cannot declare \('([^']*)',\) twice", r"[\1] is declared twice",
@@ -828,7 +833,7 @@ _SHAPE_KEYS = {
     "figure-eight": ("size", "period"),
 }
 #: at most this many tick times t = k·dt are evaluated per reference expression
-MAX_PROBES = 2000
+MAX_PROBES = 256
 
 
 def _check_reference(topo: Topology, path, text) -> None:

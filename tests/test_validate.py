@@ -93,6 +93,21 @@ def test_good_file_subprocess() -> None:
     assert "ok — 4 robots (R0 leads), 3 edges, 60 s at dt = 0.01 s" in proc.stdout
 
 
+def test_byte_order_mark_is_accepted(tmp_path: Path) -> None:
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + TRIANGLE.read_bytes())
+    res = _validate(str(path))
+    assert res.exit_code == 0, res.stderr
+
+
+def test_not_utf8(tmp_path: Path) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(TRIANGLE.read_bytes().replace(b"triangle", b"tri\xe1ngulo", 1))
+    res = _validate(str(path))
+    assert res.exit_code == 2
+    assert "latin1.toml: cannot read the file" in _one_error_line(res.stderr)
+
+
 def test_missing_file() -> None:
     res = _validate(str(BAD / "does-not-exist.toml"))
     assert res.exit_code == 2
