@@ -630,8 +630,16 @@ def fig_estimator_errors(run: RunData) -> Figure | None:
         ax.set_ylabel(lab)
         _legend(ax, run, loc="upper right", ncol=4)
         if not run.many:
-            finals = ", ".join(f"{rid} {e[f][-1]:+.3g}" for rid, e in errs.items())
-            ax.text(0.99, 0.05, f"at t = {run.t[-1]:g} s: {finals}", transform=ax.transAxes,
+            # a chattering error's last tick is ± its chatter: give its mean over SMOOTH_S instead
+            if any(chatters(e[f]) for e in errs.values()):
+                n = max(1, round(SMOOTH_S / dt))
+                vals = {rid: float(np.nanmean(e[f][-n:])) for rid, e in errs.items()}
+                when = f"mean over the last {SMOOTH_S:g} s"
+            else:
+                vals = {rid: float(e[f][-1]) for rid, e in errs.items()}
+                when = f"at t = {run.t[-1]:g} s"
+            finals = ", ".join(f"{rid} {v:+.3g}" for rid, v in vals.items())
+            ax.text(0.99, 0.05, f"{when}: {finals}", transform=ax.transAxes,
                     ha="right", va="bottom", fontsize=8,
                     bbox={"fc": "white", "ec": "0.8", "alpha": 0.9})
     axes[2].set_title("θ̂ − θ0 continuous in t, final value wrapped to (−π, π]", fontsize=9)
@@ -800,8 +808,8 @@ def metrics_markdown(run: RunData) -> str:
     head = ["robot", "role", "RMSE pos [m]"]
     if paper:
         head += ["paper RMSE [m]", "ours/paper"]
-    head += ["final err [m]", "RMSE θ [rad]", "est. err \\|x,y\\| [m]", "est. err v [m/s]",
-             "v RMS [m/s]", "1/Ω guard"]
+    head += ["final err [m]", "RMSE θ [rad]", "final est. err \\|x̂−x0, ŷ−y0\\| [m]", "v RMS [m/s]",
+             "1/Ω guard active"]
     align = ["---"] * 2 + ["---:"] * (len(head) - 2)
     rows = ["| " + " | ".join(head) + " |", "|" + "|".join(align) + "|"]
     for rid, m in run.metrics["robots"].items():
@@ -813,9 +821,9 @@ def metrics_markdown(run: RunData) -> str:
         row += [_num(m["final_position_error"]), _num(m["rmse_heading"])]
         est = m.get("estimator_final_error")
         if est and est["x"] is not None and est["y"] is not None:
-            row += [_num(math.hypot(est["x"], est["y"])), _num(est["v"], "+.4f")]
+            row.append(_num(math.hypot(est["x"], est["y"])))
         else:
-            row += ["—", "—"]
+            row.append("—")
         row.append(_num(m["v_rms"], ".3f"))
         g = m.get("pd_guard")
         row.append(f"{100 * g['active_fraction']:.1f} %" if g and g["active_fraction"] is not None
