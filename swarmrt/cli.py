@@ -342,6 +342,57 @@ def report_cmd(
     write_report(run_dir, load_or_exit(topology, set_) if topology is not None else None)
 
 
+@app.command()
+def bench(
+    robots: Annotated[str, typer.Option(help="Robot counts, comma-separated")] = "4,16,64,128",
+    json_out: Annotated[Path | None, typer.Option(
+        "--json", help="Write the results as JSON here")] = None,
+    markdown: Annotated[Path | None, typer.Option(
+        help="Refresh the generated section of this Markdown file (docs/benchmarks.md)")] = None,
+    quick: Annotated[bool, typer.Option(
+        help="Tiny durations and counts (a smoke test, not figures)")] = False,
+    realtime_robots: Annotated[str | None, typer.Option(
+        help="Robot counts of the real-time runs (default: those of --robots ≤ 64)")] = None,
+    alternatives: Annotated[bool, typer.Option(
+        help="Also ZeroMQ and Cyclone DDS when installed (pip install 'swarmrt[bench]')")] = True,
+    sim_targets: Annotated[bool, typer.Option(
+        help="Also time 100 robots × 60 s and a 100-run sweep on 2 workers (in-process)")] = False,
+    triangle: Annotated[Path, typer.Option(
+        help="The sweep's scenario (--sim-targets)")] = Path("topologies/triangle.toml"),
+    keep: Annotated[Path | None, typer.Option(
+        help="Keep every run folder under this folder")] = None,
+) -> None:
+    """Measure lockstep/in-process speed, real-time jitter, latency and memory (issue 7)."""
+    import json
+
+    from swarmrt.bench.report import print_report, update_markdown
+    from swarmrt.bench.suite import BenchConfig, run_bench
+
+    def counts(text: str, opt: str) -> list[int]:
+        try:
+            values = [int(x) for x in text.split(",") if x.strip()]
+        except ValueError:
+            raise fail(f"{opt} {text!r}: give robot counts like 4,16,64") from None
+        if not values or min(values) < 2:
+            raise fail(f"{opt} {text!r}: every count must be ≥ 2 (a leader and a follower)")
+        return values
+
+    rt = counts(realtime_robots, "--realtime-robots") if realtime_robots is not None else None
+    cfg = BenchConfig(robots=counts(robots, "--robots"), realtime_robots=rt, quick=quick,
+                      alternatives=alternatives, sim_targets=sim_targets, triangle=triangle,
+                      workdir=keep)
+    results = run_bench(
+        cfg, log=lambda s: err_console.print(f"bench: {s}", highlight=False, markup=False))
+    print_report(results, console)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+        console.print(f"results: {json_out}", highlight=False)
+    if markdown is not None:
+        update_markdown(markdown, results)
+        console.print(f"markdown: {markdown}", highlight=False)
+
+
 def main() -> None:
     try:
         app()

@@ -1,0 +1,200 @@
+"""Timed runs for the benchmark: ``swarmrt up`` (lockstep and real time) and the in-process
+simulator on the same scenario file, plus peak memory of every child process.
+
+Real-time factor (RTF) = simulated seconds / wall seconds of the tick loop: for ``swarmrt up`` the
+supervisor's ``wall_time_s`` (first clock message → ``run_end``), for the simulator its own
+``wall_time_s`` (the tick loop, recorder included, metrics excluded). Start-up (process spawn,
+imports, Zenoh sessions, liveliness) and shutdown are measured apart: they do not scale with the
+duration and would hide the per-tick cost in short runs.
+
+Peak RSS: a sampler thread reads ``VmHWM`` (the kernel's high-water mark of resident memory) from
+``/proc/<pid>/status`` of every descendant process every ``RSS_EVERY_S`` seconds; the last sample
+before a process exits is its peak up to ≤ ``RSS_EVERY_S`` before the end.
+"""
+
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+from swarmrt.runtime.up import UpOptions, run_up
+from swarmrt.sim import run_sim
+from swarmrt.topology import load_topology
+
+RSS_EVERY_S = 0.25
+
+
+def read_vm_hwm_mb(pid: int) -> float | None:
+    """Peak resident set size of ``pid`` [MB = 2^20 bytes], or None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def _role(cmdline: list[str]) -> str | None:
+    for part in cmdline:
+        if part.startswith("swarmrt.runtime."):
+            role = part.rsplit(".", 1)[1]
+            return role if role in ("robot", "plant", "supervisor", "router") else None
+    return None
+
+
+class PeakMemory:
+    """Samples the peak RSS of this process's descendants by role (robot, plant, …) in a thread."""
+
+    def __init__(self, every_s: float = RSS_EVERY_S):
+        self.every_s = every_s
+        self.peaks: dict[int, tuple[str, float]] = {}
+        self._roles: dict[int, str | None] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bench-rss", daemon=True)
+
+    def __enter__(self) -> PeakMemory:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _sample(self) -> None:
+        try:
+            children = psutil.Process().children(recursive=True)
+        except psutil.Error:
+            return
+        for child in children:
+            pid = child.pid
+            if pid not in self._roles:
+                try:
+                    self._roles[pid] = _role(child.cmdline())
+                except psutil.Error:
+                    continue
+            role = self._roles[pid]
+            if role is None:
+                continue
+            mb = read_vm_hwm_mb(pid)
+            if mb is not None and mb > self.peaks.get(pid, (role, 0.0))[1]:
+                self.peaks[pid] = (role, mb)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._sample()
+            self._stop.wait(self.every_s)
+
+    def by_role(self, role: str) -> list[float]:
+        return sorted(mb for r, mb in self.peaks.values() if r == role)
+
+
+@dataclass
+class UpRun:
+    """One ``swarmrt up`` run: its summary and what the harness measured around it."""
+
+    summary: dict[str, Any]
+    startup_s: float | None
+    total_s: float
+    rss_mb: dict[str, list[float]] = field(default_factory=dict)
+
+    @property
+    def rtf(self) -> float:
+        return float(self.summary["real_time_factor"])
+
+
+def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
+    """``swarmrt up`` of the scenario file ``path`` (its own duration), with peak RSS sampled."""
+    topo = load_topology(path)
+    marks: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    def progress(t: float, total: float) -> None:
+        if t > 0 and "first" not in marks:
+            marks["first"] = time.perf_counter() - t0
+
+    with PeakMemory() as mem:
+        result = run_up(topo, path, run_dir, UpOptions(clock=clock), progress=progress)
+    total = time.perf_counter() - t0
+    if result.error is not None or result.summary is None:
+        raise RuntimeError(f"swarmrt up {path.name} ({clock}) failed: {result.error}")
+    if not result.summary.get("real_time_factor"):
+        raise RuntimeError(f"swarmrt up {path.name} ({clock}): summary has no real_time_factor")
+    rss = {role: mem.by_role(role) for role in ("robot", "plant", "supervisor", "router")}
+    return UpRun(result.summary, marks.get("first"), total, rss)
+
+
+def run_sim_timed(path: Path, run_dir: Path) -> dict[str, Any]:
+    """The in-process simulator on the scenario file ``path``; returns its summary."""
+    topo = load_topology(path)
+    return run_sim(topo, run_dir, topology_path=path).summary
+
+
+def median(values: list[float]) -> float:
+    return float(statistics.median(values))
+
+
+def lockstep_entry(runs: list[UpRun]) -> dict[str, Any]:
+    """JSON entry of the lockstep runs of one N (medians over repeats)."""
+    s = runs[0].summary
+    ticks = int(s["ticks"])
+    rtfs = [r.rtf for r in runs]
+    walls = [float(r.summary["wall_time_s"]) for r in runs]
+    robots = [mb for r in runs for mb in r.rss_mb.get("robot", [])]
+    plant = [mb for r in runs for mb in r.rss_mb.get("plant", [])]
+    startups = [r.startup_s for r in runs if r.startup_s is not None]
+    return {
+        "rtf": median(rtfs),
+        "rtf_runs": rtfs,
+        "duration_s": float(s["duration_s"]),
+        "ticks": ticks,
+        "tick_ms": 1e3 * median(walls) / max(1, ticks),
+        "startup_s": median(startups) if startups else None,
+        "total_s": median([r.total_s for r in runs]),
+        "rss_mb_max": max(robots) if robots else None,
+        "rss_mb_median": median(robots) if robots else None,
+        "plant_rss_mb": max(plant) if plant else None,
+        "repeats": len(runs),
+    }
+
+
+def inprocess_entry(summaries: list[dict[str, Any]]) -> dict[str, Any]:
+    s = summaries[0]
+    ticks = int(s["ticks"])
+    rtfs = [float(x["real_time_factor"]) for x in summaries]
+    walls = [float(x["wall_time_s"]) for x in summaries]
+    return {
+        "rtf": median(rtfs),
+        "rtf_runs": rtfs,
+        "duration_s": float(s["duration_s"]),
+        "ticks": ticks,
+        "tick_ms": 1e3 * median(walls) / max(1, ticks),
+        "repeats": len(summaries),
+    }
+
+
+def realtime_entry(run: UpRun) -> dict[str, Any]:
+    """JSON entry of a real-time run, from summary.json's ``realtime`` block."""
+    rt = run.summary.get("realtime") or {}
+    jitter = rt.get("tick_jitter_ms") or {}
+    lat = rt.get("cmd_latency_ms") or {}
+    robots = run.rss_mb.get("robot", [])
+    return {
+        "deadline_miss_rate": rt.get("deadline_miss_rate"),
+        "deadline_misses": rt.get("deadline_misses"),
+        "jitter_p50_ms": jitter.get("p50"),
+        "jitter_p99_ms": jitter.get("p99"),
+        "jitter_max_ms": jitter.get("max"),
+        "cmd_latency_p50_ms": lat.get("p50"),
+        "cmd_latency_p99_ms": lat.get("p99"),
+        "duration_s": float(run.summary["duration_s"]),
+        "ticks": int(run.summary["ticks"]),
+        "rss_mb_max": max(robots) if robots else None,
+    }

@@ -1,0 +1,257 @@
+"""What ``swarmrt bench`` runs, in one invocation, so that every figure is comparable (ratios).
+
+1. In-process simulator and ``swarmrt up --clock lockstep`` on generated N-robot scenarios
+   (:mod:`swarmrt.bench.scenarios`): real-time factor, per-tick wall time, start-up, peak RSS of
+   every robot process; ratio runtime / in-process.
+2. ``swarmrt up --clock realtime`` at Ts = 0.01 s: deadline-miss rate and tick jitter (the
+   plant's figures in summary.json's ``realtime`` block).
+3. Estimate latency and throughput (:mod:`swarmrt.bench.transport`): swarmrt's receive path vs bare
+   zenoh-python in the same run, and ZeroMQ / Cyclone DDS when installed (``.[bench]``).
+4. Optionally (``--sim-targets``) the in-process targets: 100 robots × 60 s, and a 100-run sweep
+   of the triangle on a pool of 2 worker processes.
+
+Per-tick time vs N is fitted as ``tick_ms ≈ c · N^b`` (least squares in log–log) and ``b``
+reported as the growth exponent.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+import time
+import uuid
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from swarmrt.bench import runs, scenarios, transport
+from swarmrt.bench.report import machine_info
+
+Log = Callable[[str], None]
+
+DEFAULT_ROBOTS = (4, 16, 64, 128)
+REALTIME_MAX_ROBOTS = 64
+DT = 0.01
+
+
+@dataclass
+class BenchConfig:
+    """What to run. Durations are simulated seconds; ``quick`` shrinks everything (smoke test)."""
+
+    robots: list[int] = field(default_factory=lambda: list(DEFAULT_ROBOTS))
+    realtime_robots: list[int] | None = None  # default: the robot counts ≤ 64
+    quick: bool = False
+    alternatives: bool = True
+    sim_targets: bool = False
+    triangle: Path | None = None  # the sweep's scenario; default topologies/triangle.toml if found
+    workdir: Path | None = None  # keep run folders here (default: a temporary folder, removed)
+
+    def lockstep_duration(self, n: int) -> float:
+        if self.quick:
+            return 0.5
+        return 10.0 if n <= 4 else 5.0 if n <= 16 else 3.0 if n <= 64 else 2.0
+
+    def inprocess_duration(self, n: int) -> float:
+        return self.lockstep_duration(n) if self.quick else max(self.lockstep_duration(n), 5.0)
+
+    def lockstep_repeats(self, n: int) -> int:
+        return 1 if self.quick else 3 if n <= 4 else 2 if n <= 16 else 1
+
+    def inprocess_repeats(self, n: int) -> int:
+        return 1 if self.quick else 3
+
+    def realtime_duration(self, n: int) -> float:
+        if self.quick:
+            return 0.5
+        return 10.0 if n <= 16 else 5.0
+
+    def realtimes(self) -> list[int]:
+        if self.realtime_robots is not None:
+            return list(self.realtime_robots)
+        return [n for n in self.robots if n <= REALTIME_MAX_ROBOTS]
+
+    def transport_config(self) -> transport.TransportConfig:
+        if self.quick:
+            return transport.TransportConfig(count=100, gap_us=1000, burst=500,
+                                             alternatives=self.alternatives)
+        return transport.TransportConfig(count=2000, gap_us=1000, burst=20000,
+                                         alternatives=self.alternatives)
+
+
+def fit_exponent(points: dict[int, float]) -> float | None:
+    """``b`` of ``y ≈ c·N^b`` by least squares on (log N, log y); None with < 2 points."""
+    pts = [(math.log(n), math.log(y)) for n, y in points.items() if y and y > 0]
+    if len(pts) < 2:
+        return None
+    mx = sum(x for x, _ in pts) / len(pts)
+    my = sum(y for _, y in pts) / len(pts)
+    sxx = sum((x - mx) ** 2 for x, _ in pts)
+    if sxx == 0:
+        return None
+    return sum((x - mx) * (y - my) for x, y in pts) / sxx
+
+
+def _sweep_one(path: str, run_dir: str, duration: float, seed: int) -> float:
+    """One sweep run in a pool worker: run_sim on ``path`` for ``duration`` s with ``sim.seed``."""
+    from swarmrt.sim import run_sim
+    from swarmrt.topology import load_topology
+
+    t0 = time.perf_counter()
+    topo = load_topology(path, [f"sim.duration={duration!r}", f"sim.seed={seed}"])
+    run_sim(topo, Path(run_dir), topology_path=path)
+    return time.perf_counter() - t0
+
+
+def sim_targets(work: Path, triangle: Path | None, log: Log, quick: bool) -> dict[str, Any]:
+    """In-process targets: 100 robots × 60 s (one run); 100 triangle runs × 60 s on 2 workers."""
+    n, duration = (100, 60.0) if not quick else (16, 1.0)
+    path = scenarios.write_swarm(work / "targets", n, duration, DT)
+    log(f"in-process: {n} robots × {duration:g} s")
+    t0 = time.perf_counter()
+    summary = runs.run_sim_timed(path, work / "targets" / f"sim-{n}")
+    big = {"robots": n, "duration_s": duration, "wall_s": time.perf_counter() - t0,
+           "tick_loop_s": float(summary["wall_time_s"]), "target_s": 30.0}
+    count, workers = (100, 2) if not quick else (4, 2)
+    sweep_duration = 60.0 if not quick else 1.0
+    if triangle is not None and triangle.exists():
+        tri, tri_name = triangle, str(triangle)
+    else:
+        tri = scenarios.write_swarm(work / "targets", 4, sweep_duration, DT)
+        tri_name = f"{tri.name} (no triangle.toml given or found)"
+    sweep_dir = work / "targets" / "sweep"
+    log(f"in-process sweep: {count} runs of {tri_name} × {sweep_duration:g} s on {workers} workers")
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futs = [pool.submit(_sweep_one, str(tri), str(sweep_dir / f"run-{i:03d}"),
+                            sweep_duration, i) for i in range(count)]
+        walls = [f.result() for f in futs]
+    sweep = {"runs": count, "workers": workers, "scenario": tri_name, "duration_s": sweep_duration,
+             "wall_s": time.perf_counter() - t0, "run_wall_s_median": runs.median(walls),
+             "target_s": 120.0}
+    return {"big": big, "sweep": sweep}
+
+
+def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
+    """Run every part of the benchmark and return the results (see :mod:`swarmrt.bench.report`)."""
+    own = cfg.workdir is None
+    work = Path(tempfile.mkdtemp(prefix="swarmrt-bench-")) if own else Path(cfg.workdir)  # type: ignore[arg-type]
+    work.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    out: dict[str, Any] = {"machine": machine_info(), "config": {
+        "robots": cfg.robots, "realtime_robots": cfg.realtimes(), "quick": cfg.quick, "dt": DT}}
+    try:
+        out["inprocess"] = {}
+        for n in cfg.robots:
+            path = scenarios.write_swarm(work / "inprocess", n, cfg.inprocess_duration(n), DT)
+            reps = cfg.inprocess_repeats(n)
+            log(f"in-process: {n} robots, {cfg.inprocess_duration(n):g} s × {reps}")
+            sums = [runs.run_sim_timed(path, work / "inprocess" / f"{n}-{i}") for i in range(reps)]
+            out["inprocess"][str(n)] = runs.inprocess_entry(sums)
+        out["lockstep"] = {}
+        for n in cfg.robots:
+            path = scenarios.write_swarm(work / "lockstep", n, cfg.lockstep_duration(n), DT)
+            reps = cfg.lockstep_repeats(n)
+            log(f"lockstep: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}")
+            ups = [runs.run_up_timed(path, work / "lockstep" / f"{n}-{i}") for i in range(reps)]
+            out["lockstep"][str(n)] = runs.lockstep_entry(ups)
+        out["ratio"] = {
+            k: out["lockstep"][k]["rtf"] / out["inprocess"][k]["rtf"] for k in out["lockstep"]
+        }
+        out["realtime"] = {}
+        for n in cfg.realtimes():
+            path = scenarios.write_swarm(work / "realtime", n, cfg.realtime_duration(n), DT)
+            log(f"real time: {n} robots, {cfg.realtime_duration(n):g} s at Ts = {DT:g} s")
+            run = runs.run_up_timed(path, work / "realtime" / f"{n}", clock="realtime")
+            out["realtime"][str(n)] = runs.realtime_entry(run)
+        tcfg = cfg.transport_config()
+        run_id = f"bench-{uuid.uuid4().hex[:8]}"
+        log(f"latency: {tcfg.count} estimates, swarmrt vs bare zenoh; "
+            f"throughput: bursts of {tcfg.burst}")
+        four = scenarios.write_swarm(work / "transport", 4, 1.0, DT)
+        z = transport.measure_zenoh(tcfg, four, run_id)
+        lat = z["latency"]
+        out["latency"] = {
+            "payload_bytes": z["payload_bytes"],
+            "messages": lat["swarmrt"]["messages"],
+            "swarmrt_p50_us": lat["swarmrt"]["p50_us"],
+            "swarmrt_p99_us": lat["swarmrt"]["p99_us"],
+            "swarmrt_callback_p50_us": lat.get("swarmrt_callback", {}).get("p50_us"),
+            "swarmrt_callback_p99_us": lat.get("swarmrt_callback", {}).get("p99_us"),
+            "zenoh_p50_us": lat["bare"]["p50_us"],
+            "zenoh_p99_us": lat["bare"]["p99_us"],
+            "lost": {"swarmrt": lat["swarmrt"]["lost"], "zenoh": lat["bare"]["lost"]},
+        }
+        if out["latency"]["zenoh_p50_us"]:
+            out["latency"]["overhead_ratio_p50"] = (out["latency"]["swarmrt_p50_us"]
+                                                    / out["latency"]["zenoh_p50_us"])
+            out["latency"]["overhead_ratio_p99"] = (out["latency"]["swarmrt_p99_us"]
+                                                    / out["latency"]["zenoh_p99_us"])
+        alts: dict[str, Any] = {
+            "zenoh": {"latency": lat["bare"], "throughput": z["throughput"]["bare"]},
+            "swarmrt": {"latency": lat["swarmrt"], "throughput": z["throughput"]["swarmrt"]},
+        }
+        if tcfg.alternatives:
+            for name, fn in (("zmq", lambda: transport.measure_zmq(tcfg, z["payload_bytes"])),
+                             ("cyclonedds", lambda: transport.measure_cyclonedds(
+                                 tcfg, z["payload_bytes"], run_id))):
+                log(f"alternative transport: {name}")
+                try:
+                    alts[name] = fn()
+                except transport.TransportError as exc:
+                    alts[name] = {"skipped": str(exc)}
+        out["transports"] = alts
+        robots_rss = [e["rss_mb_max"] for e in out["lockstep"].values() if e["rss_mb_max"]]
+        robots_rss += [e["rss_mb_max"] for e in out["realtime"].values() if e["rss_mb_max"]]
+        out["rss_mb_max"] = max(robots_rss) if robots_rss else None
+        out["scaling"] = {
+            "lockstep_exponent": fit_exponent(
+                {int(k): v["tick_ms"] for k, v in out["lockstep"].items()}),
+            "inprocess_exponent": fit_exponent(
+                {int(k): v["tick_ms"] for k, v in out["inprocess"].items()}),
+        }
+        if cfg.sim_targets:
+            out["sim_targets"] = sim_targets(work, cfg.triangle, log, cfg.quick)
+        out["targets"] = evaluate_targets(out)
+    finally:
+        if own:
+            shutil.rmtree(work, ignore_errors=True)
+    out["machine"]["load_avg_end"] = list(os.getloadavg())
+    out["bench_wall_s"] = time.perf_counter() - started
+    return out
+
+
+def evaluate_targets(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """Issue 7's targets against this run's figures (only those this run measured)."""
+    t: list[dict[str, Any]] = []
+
+    def add(name: str, measured: float | None, limit: float, higher_is_better: bool) -> None:
+        if measured is None:
+            return
+        ok = measured >= limit if higher_is_better else measured <= limit
+        t.append({"target": name, "measured": measured, "limit": limit, "ok": ok})
+
+    lock, rt, lat = r.get("lockstep", {}), r.get("realtime", {}), r.get("latency", {})
+    if "4" in lock:
+        add("lockstep RTF, 4 robots (triangle size) ≥ 20", lock["4"]["rtf"], 20.0, True)
+    if "64" in lock:
+        add("lockstep RTF, 64 robots ≥ 1", lock["64"]["rtf"], 1.0, True)
+    if "16" in rt:
+        add("real time 16 robots: deadline-miss rate < 0.1 %", rt["16"]["deadline_miss_rate"],
+            0.001, False)
+        add("real time 16 robots: tick jitter p99 < 2 ms", rt["16"]["jitter_p99_ms"], 2.0, False)
+    if lat.get("overhead_ratio_p50") is not None:
+        add("estimate latency p50 ≤ 1.5 × bare zenoh", lat["overhead_ratio_p50"], 1.5, False)
+    if r.get("rss_mb_max") is not None:
+        add("robot process peak RSS ≤ 60 MB", r["rss_mb_max"], 60.0, False)
+    st = r.get("sim_targets")
+    if st:
+        add(f"in-process {st['big']['robots']} robots × {st['big']['duration_s']:g} s ≤ 30 s [s]",
+            st["big"]["wall_s"], 30.0, False)
+        add(f"in-process sweep {st['sweep']['runs']} × {st['sweep']['duration_s']:g} s on "
+            f"{st['sweep']['workers']} workers ≤ 120 s [s]", st["sweep"]["wall_s"], 120.0, False)
+    return t

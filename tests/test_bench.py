@@ -1,0 +1,99 @@
+"""`swarmrt bench --quick`: a smoke test of the benchmark's plumbing (the figures are not checked
+against any limit — on a shared 2-core machine they are not reproducible enough for a test)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import uuid
+
+import psutil
+import pytest
+
+from swarmrt.bench.report import MD_BEGIN, MD_END
+from swarmrt.bench.scenarios import swarm_edges, swarm_toml
+from swarmrt.bench.suite import fit_exponent
+from swarmrt.topology import parse_topology
+from tests.proctools import kill_all
+
+MARK = "SWARMRT_BENCH_TEST"
+
+
+def _marked(token: str) -> list[psutil.Process]:
+    """Live processes started with ``$SWARMRT_BENCH_TEST == token`` in their environment."""
+    found = []
+    for p in psutil.process_iter():
+        try:
+            if p.status() != psutil.STATUS_ZOMBIE and p.environ().get(MARK) == token:
+                found.append(p)
+        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
+            continue
+    return found
+
+
+def _number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def test_generated_swarm_is_a_valid_connected_topology():
+    for n in (2, 4, 16, 128):
+        topo = parse_topology(swarm_toml(n, 2.0), f"bench-{n}.toml")
+        assert len(topo.robots) == n and topo.robot_ids[0] == "R0"
+        edges = swarm_edges(n)
+        assert all(a < b for a, b in edges)  # acyclic: every edge goes to a later robot
+        # every follower has an in-neighbour, so every one reaches the leader
+        assert {b for _, b in edges} == set(range(1, n))
+        if n >= 4:
+            assert sum(1 for _, b in edges if b == 3) == 2  # a cross link beside the tree edge
+    with pytest.raises(ValueError):
+        swarm_toml(1, 1.0)
+
+
+def test_fit_exponent_recovers_a_power_law():
+    points = {n: 2.0 * n**1.5 for n in (4, 16, 64)}
+    assert fit_exponent(points) == pytest.approx(1.5)
+    assert fit_exponent({4: 1.0}) is None
+
+
+@pytest.mark.processes
+@pytest.mark.slow
+def test_bench_quick_writes_every_required_key(tmp_path):
+    out = tmp_path / "bench.json"
+    md = tmp_path / "benchmarks.md"
+    md.write_text("# Benchmarks\n\nhand-written text stays\n", encoding="utf-8")
+    token = uuid.uuid4().hex
+    env = dict(os.environ, **{MARK: token})
+    cmd = [sys.executable, "-m", "swarmrt.cli", "bench", "--quick", "--robots", "4",
+           "--json", str(out), "--markdown", str(md)]
+    try:
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240,
+                              cwd=tmp_path)
+    finally:
+        left = _marked(token)
+        kill_all([p.pid for p in left])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert not left, f"processes outlived swarmrt bench: {[p.cmdline() for p in left]}"
+    r = json.loads(out.read_text())
+    for key in ("rtf", "tick_ms", "startup_s", "rss_mb_max"):
+        assert _number(r["lockstep"]["4"][key]), ("lockstep", key, r["lockstep"]["4"])
+    assert _number(r["inprocess"]["4"]["rtf"])
+    assert _number(r["ratio"]["4"])
+    assert _number(r["realtime"]["4"]["deadline_miss_rate"])
+    assert _number(r["realtime"]["4"]["jitter_p99_ms"])
+    assert _number(r["realtime"]["4"]["jitter_p50_ms"])
+    for key in ("swarmrt_p50_us", "swarmrt_p99_us", "zenoh_p50_us", "zenoh_p99_us",
+                "overhead_ratio_p50"):
+        assert _number(r["latency"][key]), (key, r["latency"])
+    assert r["latency"]["messages"] > 0
+    assert _number(r["rss_mb_max"]) and r["rss_mb_max"] > 1.0
+    assert r["lockstep"]["4"]["rtf"] > 0 and r["inprocess"]["4"]["rtf"] > 0
+    for name in ("zmq", "cyclonedds"):  # measured, or skipped with a reason — never silent
+        alt = r["transports"][name]
+        assert alt.get("skipped") or _number(alt["latency"]["p50_us"]), (name, alt)
+    assert r["machine"]["cores"] and r["machine"]["eclipse_zenoh"]
+    text = md.read_text()
+    assert "hand-written text stays" in text and MD_BEGIN in text and MD_END in text
+    assert "| 4 |" in text
