@@ -47,6 +47,27 @@ def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
     return typer.Exit(code)
 
 
+MonitorOpt = Annotated[
+    str | None,
+    typer.Option(help="Log to Rerun: save (monitor.rrd in the run folder), spawn, web, connect=URL"),  # noqa: E501
+]
+MonitorEveryOpt = Annotated[int, typer.Option(help="Monitor: log every n-th tick (and the last)")]
+
+
+def _monitor_mode(text: str | None, every: int = 1):
+    """Parse ``--monitor`` (None: no monitor); exits with a one-line error when it is invalid."""
+    if every < 1:
+        raise fail(f"--monitor-every {every}: must be ≥ 1")
+    if text is None:
+        return None
+    from swarmrt.monitor import MonitorMode
+
+    try:
+        return MonitorMode.parse(text)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+
+
 def load_or_exit(path: Path, overrides: list[str] | None = None, duration: float | None = None,
                  faults: list[str] | None = None) -> Topology:
     ov = list(overrides or [])
@@ -110,8 +131,12 @@ def sim(
     fault: FaultOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
     report_: ReportFlag = False,
+    monitor: MonitorOpt = None,
+    monitor_every: MonitorEveryOpt = 1,
 ) -> None:
     """Run the scenario in one process (the reference for every other runtime)."""
+    from contextlib import ExitStack
+
     from swarmrt.console import metrics_table, sim_progress
     from swarmrt.run import default_run_dir
     from swarmrt.sim import run_sim
@@ -121,17 +146,26 @@ def sim(
     crash = [f for f in topo.faults if f.kind == "crash"]
     if crash:
         raise fail("crash faults stop and restart robot processes; run them with `swarmrt up`")
+    mode = _monitor_mode(monitor, monitor_every)
     run_dir = out or default_run_dir(topo)
     started = time.perf_counter()
     show = progress and sys.stderr.isatty()
-    with sim_progress(err_console, f"sim {topo.name}", topo.sim.duration, show) as update:
+    with ExitStack() as stack:
+        on_tick = None
+        if mode is not None:
+            from swarmrt.monitor import sim_monitor
 
-        def progress_cb(k: int, ticks: int) -> None:
-            if time.perf_counter() - started > 1.0:
-                update(k, ticks)
+            on_tick = stack.enter_context(sim_monitor(
+                topo, mode, run_dir, every=monitor_every,
+                report=lambda s: err_console.print(s, highlight=False)))
+        with sim_progress(err_console, f"sim {topo.name}", topo.sim.duration, show) as update:
 
-        result = run_sim(topo, run_dir, topology_path=topology, progress=progress_cb,
-                         base_dir=topology.parent)
+            def progress_cb(k: int, ticks: int) -> None:
+                if time.perf_counter() - started > 1.0:
+                    update(k, ticks)
+
+            result = run_sim(topo, run_dir, topology_path=topology, progress=progress_cb,
+                             base_dir=topology.parent, on_tick=on_tick)
     console.print(metrics_table(result.summary, topo))
     if topo.faults:
         console.print(fault_line(result.summary), highlight=False)
@@ -154,6 +188,67 @@ def fault_line(summary: dict) -> str:
     if f.get("disturbances"):
         line += f", {len(f['disturbances'])} disturbance(s)"
     return line
+
+
+@app.command(name="monitor")
+def monitor_cmd(
+    run_id: Annotated[str, typer.Option(help="Run id of the swarm to watch")],
+    connect: Annotated[list[str] | None, typer.Option(
+        help="Zenoh endpoint (repeatable); default tcp/127.0.0.1:7447")] = None,
+    mode: Annotated[str, typer.Option(
+        help="save (an .rrd), spawn (native viewer), web (web viewer on 127.0.0.1), connect=URL",
+    )] = "save",
+    out: Annotated[Path | None, typer.Option(
+        help="save: the .rrd path (default runs/monitor-<run id>.rrd)")] = None,
+    topology: Annotated[Path | None, typer.Option(
+        help="Scenario file; default: ask the swarm (swarmrt/<run>/topology)")] = None,
+    set_: SetOpt = None,
+    every: Annotated[int, typer.Option(help="Log every n-th tick (and the last)")] = 1,
+    queue: Annotated[int, typer.Option(
+        help="Frames buffered before the monitor drops (and counts) new ones")] = 512,
+    zmode: Annotated[str, typer.Option(help="Zenoh mode of this session: client, peer")] = "client",
+    zenoh_config: Annotated[Path | None, typer.Option(
+        help="Zenoh JSON5 config file used as the base")] = None,
+    idle_timeout: Annotated[float | None, typer.Option(
+        help="Stop after this many seconds without a message")] = None,
+) -> None:
+    """Watch a running swarm over Zenoh (subscriber only) and log it to Rerun."""
+    import threading
+
+    from swarmrt.keys import check_run_id
+    from swarmrt.monitor import run_monitor
+    from swarmrt.runtime.proc import install_stop_handlers
+
+    try:
+        check_run_id(run_id)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    parsed = _monitor_mode(mode, every)
+    assert parsed is not None
+    if zmode not in ("client", "peer"):
+        raise fail(f"--zmode {zmode!r}: use client or peer")
+    if zenoh_config is not None and not zenoh_config.is_file():
+        raise fail(f"--zenoh-config {zenoh_config}: file not found")
+    topo = load_or_exit(topology, set_) if topology is not None else None
+    if parsed.kind == "save" and out is None:
+        out = Path("runs") / f"monitor-{run_id}.rrd"
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    try:
+        counters = run_monitor(
+            run_id, parsed, topology=topo, connect=connect or (), zmode=zmode,
+            zenoh_config=zenoh_config, out=out, every=every, queue_frames=queue, stop=stop,
+            idle_timeout_s=idle_timeout, report=lambda s: err_console.print(s, highlight=False),
+        )
+    except LookupError as exc:
+        raise fail(str(exc), code=1) from None
+    c = counters
+    console.print(
+        f"monitor {run_id}: {c.frames_logged} frames logged, {c.frames_dropped} dropped, "
+        f"{c.frames_incomplete} incomplete, {c.events} events, {c.bad_messages} bad messages "
+        f"(stopped by {c.stopped_by or 'error'})",
+        highlight=False,
+    )
 
 
 ClockOpt = Annotated[str, typer.Option("--clock", help="lockstep (deterministic) or realtime (wall clock at 1/dt)")]
@@ -256,6 +351,33 @@ def router(ctx: typer.Context) -> None:
     raise typer.Exit(router_main(list(ctx.args)))
 
 
+def write_report(run_dir: Path, topology: Topology | None = None) -> Path:
+    """:func:`swarmrt.report.run_report` for the commands (``report``, ``sim --report``,
+    ``up --report``): prints the page's path; a one-line error and exit 2 when it cannot."""
+    from swarmrt.report import ReportError, run_report
+
+    try:
+        page = run_report(run_dir, topology)
+    except ReportError as exc:
+        raise fail(str(exc)) from None
+    console.print(f"report: {page}", highlight=False)
+    return page
+
+
+@app.command(name="report")
+def report_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="Run folder written by swarmrt sim/up")],
+    topology: Annotated[Path | None, typer.Option(
+        help="Scenario file; default: the one recorded in summary.json")] = None,
+    set_: SetOpt = None,
+) -> None:
+    """Figures (PNG, like the paper's Figs. 6–15) and a Markdown page of a finished run:
+    RUN_DIR/figures/*.png and RUN_DIR/report.md."""
+    if set_ and topology is None:
+        raise fail("--set needs --topology (the topology recorded in the run has its overrides)")
+    write_report(run_dir, load_or_exit(topology, set_) if topology is not None else None)
+
+
 @app.command()
 def sweep(
     topology: TopologyArg,
@@ -313,33 +435,6 @@ def sweep(
     if bad:
         raise fail(f"{bad} of {n} runs failed; first: run {result.failed[0].index}: "
                    f"{result.failed[0].error}", code=1)
-
-
-def write_report(run_dir: Path, topology: Topology | None = None) -> Path:
-    """:func:`swarmrt.report.run_report` for the commands (``report``, ``sim --report``,
-    ``up --report``): prints the page's path; a one-line error and exit 2 when it cannot."""
-    from swarmrt.report import ReportError, run_report
-
-    try:
-        page = run_report(run_dir, topology)
-    except ReportError as exc:
-        raise fail(str(exc)) from None
-    console.print(f"report: {page}", highlight=False)
-    return page
-
-
-@app.command(name="report")
-def report_cmd(
-    run_dir: Annotated[Path, typer.Argument(help="Run folder written by swarmrt sim/up")],
-    topology: Annotated[Path | None, typer.Option(
-        help="Scenario file; default: the one recorded in summary.json")] = None,
-    set_: SetOpt = None,
-) -> None:
-    """Figures (PNG, like the paper's Figs. 6–15) and a Markdown page of a finished run:
-    RUN_DIR/figures/*.png and RUN_DIR/report.md."""
-    if set_ and topology is None:
-        raise fail("--set needs --topology (the topology recorded in the run has its overrides)")
-    write_report(run_dir, load_or_exit(topology, set_) if topology is not None else None)
 
 
 @app.command()

@@ -1,0 +1,416 @@
+"""The Rerun monitor: recordings read back with Rerun's reader, the Zenoh host, viewer pictures.
+
+Rerun analytics stay off: every test runs with ``XDG_CONFIG_HOME`` (and data/cache) pointing at a
+private folder whose ``rerun/analytics.json`` says ``analytics_enabled: false``
+(:func:`swarmrt.monitor.isolated_rerun_env`); Rerun 0.41 has no environment variable for it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+from typer.testing import CliRunner
+
+from swarmrt import keys, messages, metrics
+from swarmrt import monitor as M
+from swarmrt.cli import app
+from swarmrt.sim import run_sim
+from swarmrt.topology import load_topology
+from tests.proctools import kill_all, wait_gone
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIANGLE = ROOT / "topologies" / "triangle.toml"
+
+
+@pytest.fixture
+def rerun_env(tmp_path, monkeypatch):
+    env = M.isolated_rerun_env(tmp_path / "rerun-home")
+    for k in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME"):
+        monkeypatch.setenv(k, env[k])
+    return env
+
+
+def _sim_cli(out: Path, *extra: str, duration: float = 10.0):
+    res = CliRunner().invoke(
+        app, ["sim", str(TRIANGLE), "--duration", str(duration), "--out", str(out),
+              "--no-progress", *extra],
+    )
+    assert res.exit_code == 0, res.output
+    return res
+
+
+def _rows(path: Path, entity: str) -> tuple[np.ndarray, list]:
+    """(sim_time [s], values) of one entity's non-static rows, sorted by time."""
+    from rerun.chunk import RrdReader
+
+    t, vals = [], []
+    for chunk in RrdReader(str(path)).stream():
+        if chunk.entity_path != "/" + entity or chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        col = next(n for n in rb.schema.names if ":" in n and n.split(":")[0] != "rerun.controls")
+        t += list(rb.column(M.TIMELINE).cast("int64").to_numpy() / 1e9)
+        vals += rb.column(col).to_pylist()
+    order = np.argsort(t, kind="stable")
+    return np.asarray(t)[order], [vals[i] for i in order]
+
+
+# ---------------------------------------------------------------------------------------------
+# the in-process path: `swarmrt sim --monitor save`
+
+
+def test_sim_monitor_save_reads_back(tmp_path, rerun_env):
+    run = tmp_path / "run"
+    res = _sim_cli(run, "--monitor", "save")
+    rrd = run / M.MONITOR_RRD
+    assert f"recording: {rrd}" in res.output
+    topo = load_topology(TRIANGLE, ["sim.duration=10.0"])
+    assert M.verify_recording(rrd, topo) == []
+    stats = M.read_recording(rrd)
+    # the check is not vacuous: every robot, ghost and edge is there with one sample per tick
+    for rid in topo.robot_ids:
+        assert stats["/" + M.robot_path(rid)].rows == topo.ticks + 1 == 1001
+    for rid in topo.follower_ids:
+        assert stats["/" + M.estimate_path(rid)].rows == 1001
+    for s, d in topo.edge_list:
+        st = stats["/" + M.edge_path(f"{s}->{d}")]
+        assert (st.rows, st.t_min, st.t_max) == (1001, 0.0, 10.0)
+    # a decimation the file was not written with is reported
+    assert M.verify_recording(rrd, topo, every=2)
+
+
+def test_logged_values_are_the_run_and_its_metrics(tmp_path, rerun_env):
+    run = tmp_path / "run"
+    _sim_cli(run, "--monitor", "save", duration=5.0)
+    topo = load_topology(TRIANGLE, ["sim.duration=5.0"])
+    ts = metrics.load_timeseries(run / "timeseries.csv")
+    rrd = run / M.MONITOR_RRD
+    t, e = _rows(rrd, "plots/E")
+    np.testing.assert_allclose(t, ts["t"], rtol=0, atol=1e-12)  # k·dt to the nearest ns
+    np.testing.assert_array_equal(np.array(e).ravel(), metrics.total_error(ts, topo))
+    _, ex = _rows(rrd, "plots/estimator_error/x/R2")
+    np.testing.assert_array_equal(np.array(ex).ravel(), ts["R2.est_x"] - ts["R0.x"])
+    # the formation frame holds p_i − p_r (positions are float32 in Rerun)
+    _, rel = _rows(rrd, "formation_frame/robots/R3")
+    rel = np.array([r[0] for r in rel])
+    np.testing.assert_allclose(rel[:, 0], ts["R3.x"] - ts["ref.x"], atol=1e-4)
+    np.testing.assert_allclose(rel[:, 1], ts["R3.y"] - ts["ref.y"], atol=1e-4)
+    # the robot's triangle points along θ: nose − tail midpoint ∥ (cos θ, sin θ)
+    _, tri = _rows(rrd, "world/robots/R1")
+    pts = np.array([s[0] for s in tri])  # (n, 4, 2)
+    nose, mid = pts[:, 0], 0.5 * (pts[:, 1] + pts[:, 2])
+    ang = np.arctan2(nose[:, 1] - mid[:, 1], nose[:, 0] - mid[:, 0])
+    assert np.max(np.abs(metrics.wrap(ang - ts["R1.theta"]))) < 1e-3
+
+
+def test_decimation(tmp_path, rerun_env):
+    run = tmp_path / "run"
+    _sim_cli(run, "--monitor", "save", "--monitor-every", "7")
+    topo = load_topology(TRIANGLE, ["sim.duration=10.0"])
+    ks = M.expected_ticks(topo, 7)
+    assert ks[:3] == [0, 7, 14] and ks[-2:] == [994, 1000] and len(ks) == 144
+    assert M.verify_recording(run / M.MONITOR_RRD, topo, every=7) == []
+    assert M.verify_recording(run / M.MONITOR_RRD, topo, every=1)  # 144 ≠ 1001 samples
+
+
+def test_lockstep_trajectories_identical_with_and_without_monitor(tmp_path, rerun_env):
+    _sim_cli(tmp_path / "plain")
+    _sim_cli(tmp_path / "watched", "--monitor", "save")
+    a = (tmp_path / "plain" / "timeseries.csv").read_bytes()
+    b = (tmp_path / "watched" / "timeseries.csv").read_bytes()
+    assert a.count(b"\n") == 1002  # header + ticks 0…1000
+    assert a == b
+
+
+def test_bad_monitor_mode_is_one_line_error(tmp_path):
+    res = CliRunner().invoke(app, ["sim", str(TRIANGLE), "--out", str(tmp_path / "x"),
+                                   "--monitor", "bogus"])
+    assert res.exit_code == 2
+    assert "use save, spawn, web or connect=URL" in res.output
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(ValueError, match="rerun\\+http"):
+        M.MonitorMode.parse("connect=http://127.0.0.1:9876")
+    assert M.MonitorMode.parse("connect=rerun+http://127.0.0.1:9/proxy").url.endswith("/proxy")
+
+
+# ---------------------------------------------------------------------------------------------
+# pure parts: link states, frame assembly
+
+
+def _frame(k, est=("R0", "R1", "R2"), live=None, lag=None):
+    return M.Frame(k=k, t=k * 0.01, poses={}, estimates={r: (0.0,) * 5 for r in est},
+                   live=live, lag=lag or {})
+
+
+def test_link_states_from_events_arrival_and_counters():
+    ls = M.LinkStates(["R0", "R1", "R2"], 0.01, down_after_s=0.5, window_s=0.2, delay_ticks=2)
+    ls.observe(_frame(0))
+    assert ls.state("R0", "R1") == "healthy"
+    ls.event(0.05, "R0->R1", "delayed")  # applies from t = 0.05 s on
+    ls.observe(_frame(4))
+    assert ls.state("R0", "R1") == "healthy"
+    ls.observe(_frame(5))
+    assert ls.state("R0", "R1") == "delayed" and ls.state("R1", "R2") == "healthy"
+    ls.event(0.06, "R0->R1", "healthy")
+    ls.observe(_frame(6, est=("R0", "R2")))  # R1 published nothing at k = 6
+    assert ls.state("R0", "R1") == "healthy" and ls.state("R1", "R2") == "dropping"
+    for k in range(7, 27):  # 20 ticks without a miss: the window (0.2 s) has forgotten it
+        ls.observe(_frame(k))
+    assert ls.state("R1", "R2") == "healthy"
+    for k in range(27, 78):  # R2 silent for 0.5 s: down
+        ls.observe(_frame(k, est=("R0", "R1")))
+    assert ls.state("R2", "R0") == "down"
+    ls.observe(_frame(78, live=frozenset({"R0", "R2"})))  # R1 not live: down at once
+    assert ls.state("R1", "R2") == "down"
+    ls.observe(_frame(79, lag={"R0": 3}))  # R0's estimate arrived 3 ticks after the clock
+    assert ls.state("R0", "R1") == "delayed"
+    ls.observe(_frame(80))
+    ls.stats("R0->R1", dropped=0, delayed=0)
+    ls.stats("R0->R1", dropped=4, delayed=0)  # the receiver counted losses since its last report
+    assert ls.state("R0", "R1") == "dropping"
+    ls.stats("R0->R1", dropped=4, delayed=2)
+    assert ls.state("R0", "R1") == "delayed"
+    with pytest.raises(ValueError):
+        ls.event(1.0, "R0->R1", "sideways")
+
+
+def test_frame_assembler_orders_completes_and_counts():
+    got: list[M.Frame] = []
+    asm = M.FrameAssembler(["A", "B"], got.append, horizon=3)
+    z = (0.0,) * 5
+    for rid in ("A", "B"):
+        asm.estimate(rid, -1, z)  # the initial message is no frame
+    asm.clock(0, 0.0, ["A", "B"])
+    asm.pose("A", 0, 0.0, (0, 0, 0))
+    asm.pose("B", 0, 0.0, (1, 0, 0))
+    asm.cmd("A", 0, (1.0, 0.0), {})
+    asm.estimate("A", 0, z)
+    asm.cmd("B", 0, (1.0, 0.0), {})
+    assert got == []
+    asm.estimate("B", 0, z)
+    assert [f.k for f in got] == [0] and asm.incomplete == 0
+    # tick 1 never completes (B is silent); tick 2 completes first: 1 is emitted before it
+    asm.clock(1, 0.01, ["A", "B"])
+    asm.pose("A", 1, 0.01, (0, 0, 0))
+    asm.pose("B", 1, 0.01, (0, 0, 0))
+    asm.clock(2, 0.02, ["A"])  # B dropped out of the live list
+    asm.pose("A", 2, 0.02, (0, 0, 0))
+    asm.cmd("A", 2, (0.0, 0.0), {})
+    asm.estimate("A", 2, z)
+    assert [f.k for f in got] == [0, 1, 2] and asm.incomplete == 1
+    assert "B" not in got[1].cmds and got[2].live == frozenset({"A"})
+    asm.cmd("B", 1, (0.0, 0.0), {})  # too late
+    assert asm.late == 1
+    # a tick left incomplete goes out once the plant is `horizon` ticks further
+    asm.clock(3, 0.03, ["A"])
+    asm.pose("A", 3, 0.03, (0, 0, 0))
+    asm.clock(6, 0.06, ["A"])
+    assert [f.k for f in got] == [0, 1, 2, 3]
+    asm.finish()
+    assert [f.k for f in got] == [0, 1, 2, 3, 6]
+
+
+# ---------------------------------------------------------------------------------------------
+# the Zenoh host
+
+
+class _FakeSwarm:
+    """A Zenoh peer on a free loopback port that answers the topology query and publishes a
+    lockstep-looking run (poses, estimates, commands, clock) as fast as it can."""
+
+    def __init__(self, topo, run: str):
+        import zenoh
+
+        from swarmrt.runtime.zconfig import ZenohOptions, free_port, open_session
+
+        self.topo, self.run = topo, run
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.session = open_session(ZenohOptions(mode="peer", listen=(self.endpoint,)))
+        payload = json.dumps(topo.model_dump(mode="json")).encode()
+        self.queries = 0
+
+        def on_query(q):
+            self.queries += 1
+            q.reply(keys.topology(run), zenoh.ZBytes(payload))
+
+        self.queryable = self.session.declare_queryable(keys.topology(run), on_query)
+
+    def publish_run(self) -> float:
+        s, run, ids = self.session, self.run, self.topo.robot_ids
+        t0 = time.perf_counter()
+        for k in range(self.topo.ticks + 1):
+            t = k * self.topo.sim.dt
+            s.put(keys.clock(run), messages.encode(
+                {"v": 1, "kind": "clock", "k": k, "t": t, "live": ids}))
+            for n, rid in enumerate(ids):
+                pose = (float(n), 0.1 * k, 0.0)
+                s.put(keys.pose(run, rid), messages.pose(rid, k, t, pose))
+                s.put(keys.estimate(run, rid), messages.estimate(rid, k, (*pose, 1.0, 0.0)))
+                s.put(keys.cmd(run, rid), messages.cmd(rid, k, (1.0, 0.0), {}))
+        return time.perf_counter() - t0
+
+    def stop_run(self) -> None:
+        self.session.put(keys.control(self.run), messages.encode(
+            {"v": 1, "kind": "event", "t": 0.0, "what": "stop", "robot": None, "detail": {}}))
+
+    def close(self) -> None:
+        self.queryable.undeclare()
+        self.session.close()
+
+
+def test_zenoh_monitor_drops_frames_when_slow_never_blocks(tmp_path, rerun_env):
+    topo = load_topology(TRIANGLE, ["sim.duration=3"])
+    run = f"mon-drop-{os.getpid()}"
+    swarm = _FakeSwarm(topo, run)
+    ready = threading.Event()
+    box: dict = {}
+
+    def watch():
+        box["c"] = M.run_monitor(
+            run, M.MonitorMode("save"), connect=[swarm.endpoint], out=tmp_path / "m.rrd",
+            queue_frames=4, slow_s=0.02, idle_timeout_s=20.0,
+            report=lambda s: ready.set(),
+        )
+
+    th = threading.Thread(target=watch)
+    try:
+        th.start()
+        assert ready.wait(20), "the monitor did not start"
+        time.sleep(0.5)  # let its subscription reach the peer
+        publish_s = swarm.publish_run()
+        time.sleep(0.5)
+        swarm.stop_run()
+        th.join(60)
+        assert not th.is_alive()
+    finally:
+        swarm.close()
+    c = box["c"]
+    # the monitor asked the swarm for its topology, received every tick, and kept up by dropping
+    assert swarm.queries >= 1
+    assert c.frames_received == topo.ticks + 1 == 301
+    assert c.frames_dropped > 0 and c.frames_logged + c.frames_dropped == c.frames_received
+    # logging every frame would have taken ≥ 301 × 20 ms = 6 s; the publisher never waited
+    assert publish_s < 0.5 * 301 * 0.02, publish_s
+    t, dropped = _rows(tmp_path / "m.rrd", "plots/monitor/dropped_frames")
+    assert len(t) == c.frames_logged and dropped[-1][0] <= c.frames_dropped
+    assert dropped[-1][0] > 0
+
+
+@pytest.mark.processes
+@pytest.mark.slow
+def test_swarmrt_monitor_watches_swarmrt_up(tmp_path, rerun_env):
+    """`swarmrt monitor` in another process, through the same router as `swarmrt up`."""
+    from swarmrt.runtime.zconfig import free_port
+
+    run = f"mon-up-{os.getpid()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    exe = [sys.executable, "-m", "swarmrt.cli"]
+    env = dict(rerun_env, RUST_LOG="error")
+    procs: list[subprocess.Popen] = []
+    try:
+        router = subprocess.Popen([*exe, "router", "--listen", endpoint], env=env,
+                                  stdout=subprocess.PIPE, text=True, start_new_session=True)
+        procs.append(router)
+        assert router.stdout.readline().strip() == "router ready"
+        mon = subprocess.Popen(
+            [*exe, "monitor", "--run-id", run, "--connect", endpoint, "--topology", str(TRIANGLE),
+                   "--set", "sim.duration=3", "--out", str(tmp_path / "m.rrd"),
+                   "--idle-timeout", "30"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)
+        procs.append(mon)
+        time.sleep(2.0)  # let the monitor subscribe before the plant's first tick
+        up = subprocess.run(
+            [*exe, "up", str(TRIANGLE), "--duration", "3", "--connect", endpoint, "--run-id", run,
+                   "--out", str(tmp_path / "up"), "--no-progress"],
+            env=env, capture_output=True, text=True, timeout=120)
+        assert up.returncode == 0, up.stderr
+        out, err = mon.communicate(timeout=60)
+        assert mon.returncode == 0, err
+        assert "301 frames logged, 0 dropped" in out and "stopped by last tick" in out, out
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        pids = [p.pid for p in procs]
+        alive = wait_gone(pids, 5.0)
+        kill_all(alive)
+        assert not alive
+    topo = load_topology(TRIANGLE, ["sim.duration=3"])
+    assert M.verify_recording(tmp_path / "m.rrd", topo) == []
+    # the swarm did the same with a monitor attached as the simulator does alone
+    run_sim(topo, tmp_path / "sim")
+    assert ((tmp_path / "up" / "timeseries.csv").read_bytes()
+            == (tmp_path / "sim" / "timeseries.csv").read_bytes())
+
+
+# ---------------------------------------------------------------------------------------------
+# a picture of the viewer
+
+
+def _headless_viewer_or_skip(env: dict, log: Path) -> M.Viewer:
+    try:
+        return M.start_viewer("headless", env=env, log_path=log,
+                              extra_args=["--window-size", "1280x800"])
+    except (RuntimeError, TimeoutError, FileNotFoundError) as exc:
+        tail = log.read_text(errors="replace")[-400:] if log.exists() else ""
+        if "graphics adapter" in tail or "render context" in tail or "Vulkan" in tail:
+            pytest.skip(f"the headless Rerun viewer found no graphics adapter here ({exc}); "
+                        "install Mesa's Vulkan driver (Debian: mesa-vulkan-drivers)")
+        raise
+
+
+@pytest.mark.slow
+def test_viewer_picture_of_a_running_swarm(tmp_path, rerun_env):
+    from PIL import Image
+
+    env = dict(rerun_env, XDG_RUNTIME_DIR=str(tmp_path / "xdg-run"))
+    Path(env["XDG_RUNTIME_DIR"]).mkdir(mode=0o700)
+    viewer = _headless_viewer_or_skip(env, tmp_path / "viewer.log")
+    png = tmp_path / "shot.png"
+    try:
+        at = M.capture_running_swarm(
+            load_topology(TRIANGLE, ["sim.duration=12"]), viewer, png, tmp_path / "run",
+            at_s=6.0, speed=4.0,
+        )
+    finally:
+        viewer.stop()
+    assert wait_gone([viewer.proc.pid], 5.0) == []
+    assert not psutil.pid_exists(viewer.proc.pid) or viewer.proc.poll() is not None
+    assert 5.5 <= at < 12.0  # the swarm was still running when the picture was taken
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert img.shape[0] >= 800 and img.shape[1] >= 1280
+    # not a blank canvas: the leader's orange and every follower's colour are on screen
+    topo = load_topology(TRIANGLE)
+    logger_colors = [M.LEADER_COLOR, *M.FOLLOWER_COLORS[: len(topo.follower_ids)]]
+    for c in logger_colors:
+        near = (np.abs(img - np.array(c[:3])).sum(axis=2) < 40).sum()
+        assert near > 50, (c, near)
+    # and Rerun kept its analytics off: nothing queued in the private data folder
+    data = Path(rerun_env["XDG_DATA_HOME"]) / "rerun" / "analytics"
+    assert [p for p in data.rglob("*") if p.is_file()] == []
+    cfg = json.loads((Path(rerun_env["XDG_CONFIG_HOME"]) / "rerun" / "analytics.json").read_text())
+    assert cfg["analytics_enabled"] is False
+
+
+def test_web_mode_binds_loopback(tmp_path, rerun_env):
+    viewer = M.start_viewer("web", env=rerun_env, log_path=tmp_path / "web.log")
+    try:
+        conns = psutil.Process(viewer.proc.pid).net_connections(kind="tcp")
+        listening = {c.laddr for c in conns if c.status == psutil.CONN_LISTEN}
+        assert len(listening) >= 2  # gRPC proxy and web server
+        assert {a.ip for a in listening} == {"127.0.0.1"}, listening
+        assert viewer.web_url and viewer.web_url.startswith("http://127.0.0.1:")
+        assert "url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in viewer.web_url
+    finally:
+        viewer.stop()
+    assert viewer.proc.poll() is not None
