@@ -485,7 +485,7 @@ def fig_trajectories(run: RunData, snapshots: int = 5) -> Figure:
     b, h = place[row]
     ax = fig.add_axes((left, b, axw, h))
     paths(ax, not full)
-    for k in snaps:
+    for k in snaps[1:]:  # t = 0 is the start markers; its polygon is in the first zoom
         xs, ys = _draw_snapshot(ax, run, k, ids, offs, col, ms=14.0)
         ax.annotate(f"t = {run.t[k]:.0f} s", (float(np.nanmean(xs)), float(np.nanmax(ys))),
                     xytext=(0, 5), textcoords="offset points", fontsize=8,
@@ -746,7 +746,7 @@ def fig_total_error(run: RunData) -> Figure | None:
 def fig_guard(run: RunData) -> Figure | None:
     """When the 1/Ω guard of eq. (69) acted: per-follower raster and its 1 s rolling fraction."""
     act = M.guard_activity(run.ts, run.topology, window_s=1.0)
-    if not act:
+    if not act or run.topology.follower.controller == "kanayama":  # no 1/Ω in that law
         return None
     col = run.colors()
     rids = list(act)
@@ -768,6 +768,9 @@ def fig_guard(run: RunData) -> Figure | None:
         frac = run.metrics["robots"][rid].get("pd_guard", {}).get("active_fraction")
         lab = rid + (f" ({100 * frac:.1f} % of ticks)" if frac is not None else "")
         _line(axes[1], t, 100 * act[rid], color=col[rid], lw=1.0, label=lab)
+    if not np.any(raster):
+        axes[0].text(0.5, 0.5, "the guard never acted in this run", transform=axes[0].transAxes,
+                     ha="center", va="center", fontsize=10, color="0.3")
     axes[1].set_ylabel("ticks active [%]\n(1 s centred window)")
     axes[1].set_ylim(-3, 103)
     _legend(axes[1], run, loc="upper right", ncol=4)

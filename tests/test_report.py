@@ -24,6 +24,7 @@ from swarmrt.report import (
     chatters,
     continuous_angle,
     fault_events,
+    fig_guard,
     fig_velocities,
     load_run,
     run_report,
@@ -196,3 +197,12 @@ def test_fault_instants_are_listed_for_the_figures():
     topo = load_topology(TRIANGLE, faults=["impulse at=15 robot=R0 dx=2",
                                            "delay ms=50 start=5 end=10"])
     assert fault_events(topo) == [(5.0, "delay starts"), (10.0, "delay ends"), (15.0, "impulse")]
+
+
+def test_no_guard_figure_for_a_law_without_the_division(tri_run):
+    run_dir, _ = tri_run
+    kan = load_topology(TRIANGLE, ["sim.duration=5", "follower.controller=kanayama"])
+    run = load_run(run_dir, kan)
+    assert fig_guard(run) is None
+    assert any("differs from the topology recorded" in n for n in run.notes)
+    assert fig_guard(load_run(run_dir)) is not None
