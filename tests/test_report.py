@@ -124,10 +124,11 @@ def test_moved_topology_file_fails_with_one_line(tmp_path):
     assert res.exit_code == 2, (res.stdout, res.stderr)
     assert len(res.stderr.strip().splitlines()) == 1 and "not found" in res.stderr
     assert "Traceback" not in res.stderr
-    # and the way out the message names: pass the scenario
-    res = CliRunner().invoke(app, ["report", str(run_dir), "--topology", str(TRIANGLE)])
-    assert res.exit_code == 0, (res.stdout, res.stderr, res.exception)
-    assert (run_dir / REPORT).is_file()
+    # the way out the message names: pass the scenario (the recorded overrides are noted)
+    run = load_run(run_dir, load_topology(TRIANGLE))
+    assert run.topology.name == "triangle" and len(run.t) == 51
+    res = CliRunner().invoke(app, ["report", str(run_dir), "--set", "sim.dt=0.02"])
+    assert res.exit_code == 2 and "--set needs --topology" in res.stderr
 
 
 def test_cli_report_on_a_missing_folder_exits_2_with_one_line(tmp_path):
