@@ -11,9 +11,19 @@ also records the topology as run (``"topology_effective"``, after ``--set``/``--
 overrides); where it differs from the file, the recorded one is used and the page says so.
 
 Every number comes from :mod:`swarmrt.metrics` (metrics are defined there, once); this module only
-draws. Figures use matplotlib's object API (``matplotlib.figure.Figure``, rendered by Agg), so no
-pyplot state and no display are involved. Angles: differences are wrapped to (−π, π]; estimator
-headings θ̂_i are drawn as θ0 + wrap(θ̂_i − θ0), i.e. the copy of θ̂_i (mod 2π) nearest the leader's.
+draws. Figures use matplotlib's object API (``matplotlib.figure.Figure``, rendered by Agg) with a
+fixed layout, so no pyplot state, no display, and a few seconds for a 60 s run. Drawing choices,
+each stated on the figure it affects:
+
+* angle differences (θ_e0, θ̂_i − θ0) are made continuous in t and end wrapped to (−π, π]
+  (:func:`continuous_angle`); estimator headings are drawn as θ0 + (θ̂_i − θ0), i.e. modulo 2π;
+  robot heading errors as |wrap(θ_i − θ_r)| on a log axis;
+* a signal that chatters tick to tick (v0 under sgn(S), and what inherits it) is drawn pale with
+  a 0.2 s moving average over it (:func:`chatters`);
+* velocity axes are scaled to the settled second half of the run when transient spikes would
+  flatten it; the clipped peak is named and a log panel of |v_i| shows the full range;
+* lines are reduced to a per-bucket min/max envelope of at most MAX_POINTS points (chatter and
+  spikes stay visible); with more than MAX_LEGEND_FOLLOWERS followers they share one legend entry.
 """
 
 from __future__ import annotations
@@ -103,10 +113,6 @@ class RunData:
 # loading
 
 
-def _summary_path(run_dir: Path) -> Path:
-    return run_dir / SUMMARY
-
-
 def load_run(run_dir: str | Path, topology: Topology | None = None) -> RunData:
     """Read ``summary.json`` and ``timeseries.csv`` of ``run_dir`` and find its topology."""
     run_dir = Path(run_dir)
@@ -114,7 +120,7 @@ def load_run(run_dir: str | Path, topology: Topology | None = None) -> RunData:
         raise ReportError(
             f"{run_dir}: no such run folder — fix: give a folder written by swarmrt sim/up"
         )
-    spath = _summary_path(run_dir)
+    spath = run_dir / SUMMARY
     tpath = run_dir / TIMESERIES
     for p in (spath, tpath):
         if not p.is_file():
