@@ -155,9 +155,12 @@ def sim(
         if mode is not None:
             from swarmrt.monitor import sim_monitor
 
-            on_tick = stack.enter_context(sim_monitor(
-                topo, mode, run_dir, every=monitor_every,
-                report=lambda s: err_console.print(s, highlight=False)))
+            try:
+                on_tick = stack.enter_context(sim_monitor(
+                    topo, mode, run_dir, every=monitor_every,
+                    report=lambda s: err_console.print(s, highlight=False)))
+            except (RuntimeError, TimeoutError, OSError) as exc:
+                raise fail(f"--monitor {monitor}: {exc}") from None
         with sim_progress(err_console, f"sim {topo.name}", topo.sim.duration, show) as update:
 
             def progress_cb(k: int, ticks: int) -> None:
@@ -242,6 +245,8 @@ def monitor_cmd(
         )
     except LookupError as exc:
         raise fail(str(exc), code=1) from None
+    except (RuntimeError, TimeoutError, OSError) as exc:
+        raise fail(f"--mode {mode}: {exc}") from None
     c = counters
     console.print(
         f"monitor {run_id}: {c.frames_logged} frames logged, {c.frames_dropped} dropped, "

@@ -695,6 +695,11 @@ class RerunLogger:
         self.rec.send_columns(path, indexes=idx,
                               columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
 
+    def flush_if_due(self) -> None:
+        """Send buffered frames if the oldest waited ``flush_s`` (call when idle)."""
+        if self._buf and time.monotonic() - self._last_send >= self.flush_s:
+            self.flush()
+
     def flush(self) -> None:
         """Send every buffered frame as columns."""
         rows, self._buf = self._buf, []
@@ -809,12 +814,11 @@ class RerunLogger:
             self.rec.send_columns(edge_path(edge_name(src, dst)), indexes=idx, columns=cols)
 
     def close(self) -> None:
-        """Send what is buffered and flush the recording (its sinks stay open)."""
+        """Send what is buffered (the recording's sinks stay open: :meth:`Sink.close`)."""
         if self._closed:
             return
         self._closed = True
         self.flush()
-        self.rec.flush()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -953,6 +957,11 @@ def start_viewer(
         args += ["--headless", "--hide-welcome-screen"]
     else:
         args += ["--hide-welcome-screen"]
+    if kind == "spawn" and not (os.environ if env is None else env).get("DISPLAY") and not (
+        os.environ if env is None else env
+    ).get("WAYLAND_DISPLAY"):
+        raise RuntimeError("the native viewer needs a display (neither DISPLAY nor "
+                           "WAYLAND_DISPLAY is set): use --monitor web, save or connect=URL")
     out = open(log_path, "ab") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
     try:
         proc = subprocess.Popen(
@@ -964,6 +973,13 @@ def start_viewer(
             out.close()
     try:
         wait_for_port(bind, port, timeout_s, proc)
+        if kind != "web":  # a viewer opens its gRPC port before its window, which may fail
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.05)
+            if proc.poll() is not None:
+                raise RuntimeError(f"the rerun viewer exited with code {proc.returncode}"
+                                   + (f"; see {log_path}" if log_path is not None else ""))
     except BaseException:
         Viewer(proc, "").stop()
         raise
@@ -979,10 +995,38 @@ class Sink:
     path: Path | None = None
     viewer: Viewer | None = None
     message: str = ""
+    dead: bool = False
 
-    def close(self) -> None:
-        self.recording.flush()
-        self.recording.disconnect()  # writes the .rrd footer; closes gRPC connections
+    def alive(self, k: int) -> bool:
+        """False once the viewer is gone (checked every 100 ticks: the process swarmrt started
+        has exited, or nothing accepts connections at ``connect=URL`` any more). Logging to a
+        viewer that is gone costs milliseconds per call, so the host stops logging."""
+        if self.dead or self.mode.kind == "save" or k % 100 != 0:
+            return not self.dead
+        if self.viewer is not None:
+            gone = self.viewer.proc.poll() is not None
+        else:
+            u = urllib.parse.urlsplit((self.mode.url or "").replace("rerun+", "", 1))
+            try:
+                with socket.create_connection((u.hostname or "127.0.0.1", u.port or 9876), 1.0):
+                    gone = False
+            except OSError:
+                gone = True
+        if gone:
+            self.dead = True
+            self.message = "monitor: the viewer went away; logging stopped"
+        return not self.dead
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Flush (at most ``timeout_s``: a viewer that went away must not hang the run) and
+        disconnect, which writes the ``.rrd`` footer and closes gRPC connections."""
+        try:
+            self.recording.flush(timeout_sec=timeout_s)
+        except Exception as exc:  # rerun raises a plain RuntimeError-like error on timeout
+            if not self.dead:
+                self.dead = True
+                self.message = f"monitor: could not flush the recording ({exc})"
+        self.recording.disconnect()
 
 
 def open_sink(
@@ -1057,7 +1101,8 @@ def sim_monitor(
     logger = RerunLogger(topology, sink.recording, every=every, batch=batch, flush_s=flush_s)
 
     def on_tick(k: int, t: float, poses: Mapping[str, Pose], outputs: Mapping[str, Output]) -> None:
-        logger.log_frame(Frame.from_outputs(k, t, poses, outputs))
+        if sink.alive(k):
+            logger.log_frame(Frame.from_outputs(k, t, poses, outputs))
 
     try:
         yield on_tick
@@ -1066,6 +1111,8 @@ def sim_monitor(
             logger.close()
         finally:
             sink.close()
+            if sink.dead and report is not None:
+                report(sink.message)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1396,7 +1443,7 @@ def run_monitor(
     say = report or (lambda s: None)
     counters = MonitorCounters()
     frames: queue.Queue[Frame] = queue.Queue(maxsize=max(1, queue_frames))
-    side: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()  # events, stats: never dropped
+    side: queue.SimpleQueue[tuple[str, Any, str]] = queue.SimpleQueue()  # events: never dropped
     last_msg = [time.monotonic()]
 
     def emit(f: Frame) -> None:
@@ -1434,7 +1481,7 @@ def run_monitor(
             elif kind == "clock":
                 asm.clock(m["k"], m["t"], m["live"])
             elif kind in ("event", "stats"):
-                side.put((kind, m))
+                side.put((kind, m, key))
 
         # one subscriber (one callback thread) for the whole run: messages keep the order in
         # which the router forwards them, so a tick's commands come before later clock ticks
@@ -1446,21 +1493,25 @@ def run_monitor(
         while True:
             while True:
                 try:
-                    kind, m = side.get_nowait()
+                    kind, m, key = side.get_nowait()
                 except queue.Empty:
                     break
                 if kind == "stats":
                     logger.log_stats(m["id"], m["counters"])
                     continue
-                counters.events += 1
-                if m["what"] == "stop" and ending_at is None:
-                    ending_at = time.monotonic() + 0.5  # let the last frames arrive
-                    continue
-                logger.log_event(m["t"], m["what"], m["robot"], m["detail"])
+                if key != keys.control(run):
+                    counters.events += 1
+                    logger.log_event(m["t"], m["what"], m["robot"], m["detail"])
+                # the supervisor's stop order or the plant's end of run: the last frames follow
+                if m["what"] in ("stop", "run_end") and ending_at is None:
+                    ending_at = time.monotonic() + 0.5
             try:
                 f = frames.get(timeout=0.05)
             except queue.Empty:
                 f = None
+            if f is not None and not sink.alive(f.k):
+                counters.stopped_by = "viewer gone"
+                break
             if f is not None:
                 logger.log_frame(f)
                 if slow_s:
@@ -1468,8 +1519,8 @@ def run_monitor(
                 if f.k >= topo.ticks:
                     counters.stopped_by = "last tick"
                     break
-            elif logger._buf and time.monotonic() - logger._last_send >= logger.flush_s:
-                logger.flush()
+            else:
+                logger.flush_if_due()
             now = time.monotonic()
             if stop.is_set():
                 counters.stopped_by = "stop"
@@ -1484,7 +1535,7 @@ def run_monitor(
                 if frames.empty():
                     counters.stopped_by = "idle"
                     break
-        while True:
+        while counters.stopped_by != "viewer gone":
             try:
                 logger.log_frame(frames.get_nowait())
             except queue.Empty:

@@ -414,3 +414,27 @@ def test_web_mode_binds_loopback(tmp_path, rerun_env):
     finally:
         viewer.stop()
     assert viewer.proc.poll() is not None
+
+
+def test_a_viewer_that_goes_away_does_not_hold_up_the_run(tmp_path, rerun_env):
+    viewer = M.start_viewer("web", env=rerun_env, log_path=tmp_path / "web.log")
+    topo = load_topology(TRIANGLE, ["sim.duration=20"])
+    said: list[str] = []
+    try:
+        t0 = time.monotonic()
+        with M.sim_monitor(topo, M.MonitorMode("connect", viewer.grpc_url), tmp_path / "run",
+                           report=said.append, batch=10, flush_s=0.05) as on_tick:
+
+            def tick(k, t, poses, outputs):
+                if k == 300:
+                    viewer.stop()
+                on_tick(k, t, poses, outputs)
+
+            run_sim(topo, tmp_path / "run", on_tick=tick)
+        wall = time.monotonic() - t0
+    finally:
+        viewer.stop()
+    assert said[-1] == "monitor: the viewer went away; logging stopped"
+    # the run finished and its record is complete
+    assert (tmp_path / "run" / "timeseries.csv").read_bytes().count(b"\n") == topo.ticks + 2
+    assert wall < 60, wall
