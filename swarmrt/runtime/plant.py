@@ -9,6 +9,11 @@ Expected robots: all of them at the start (the plant waits for every robot's liv
 before tick 0, up to ``--start-timeout`` seconds, then fails naming who is missing); a robot whose
 token disappears is no longer waited for and its command becomes (0, 0) (a motor watchdog); a
 robot that sends a command again is expected again from then on.
+
+Hostile input (counted, never fatal): ``dropped_bad`` — not a valid cmd message, or a cmd whose
+``id`` is not the robot its key names (or no robot of the run); ``dropped_stale`` — a valid cmd
+of a tick other than the one being waited for (lockstep), a second cmd of a robot for the same
+tick (the first one counts), or a tick the plant has not published yet (real time).
 """
 
 from __future__ import annotations
@@ -211,10 +216,10 @@ class PlantProcess:
                 m = self._decode_cmd(key, data)
                 if m is None:
                     continue
-                if m["k"] != k:
+                rid = m["id"]
+                if m["k"] != k or rid in got:  # another tick, or a duplicate of this one
                     self.counters["dropped_stale"] += 1
                     continue
-                rid = m["id"]
                 self.expected.add(rid)
                 got.add(rid)
                 outs[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
@@ -252,8 +257,8 @@ class PlantProcess:
         for k in range(ticks + 2):
             due = start + k * dt
             while (now := time.perf_counter()) < due:
-                self._drain_realtime(due - now, latest, arrived_k, sent_at)
-            self._drain_realtime(0.0, latest, arrived_k, sent_at)
+                self._drain_realtime(due - now, latest, arrived_k, sent_at, k - 1)
+            self._drain_realtime(0.0, latest, arrived_k, sent_at, k - 1)
             if k > 0:
                 self.tick_jitter_ms.append((time.perf_counter() - due) * 1e3)
                 for rid in self.expected:
@@ -282,8 +287,11 @@ class PlantProcess:
                 last_stats = now_m
         return True
 
-    def _drain_realtime(self, timeout: float, latest, arrived_k: dict[str, int], sent_at: float) -> None:
-        """Take every queued message; wait up to ``timeout`` s for the first one."""
+    def _drain_realtime(
+        self, timeout: float, latest, arrived_k: dict[str, int], sent_at: float, newest: int
+    ) -> None:
+        """Take every queued message; wait up to ``timeout`` s for the first one. ``newest``:
+        the last tick published (a command of a later tick cannot be genuine)."""
         try:
             kind, payload = self.q.get(timeout=timeout) if timeout > 0 else self.q.get_nowait()
         except queue.Empty:
@@ -296,7 +304,7 @@ class PlantProcess:
                 m = self._decode_cmd(key, data)
                 if m is not None:
                     rid = m["id"]
-                    if m["k"] > arrived_k.get(rid, -1):
+                    if arrived_k.get(rid, -1) < m["k"] <= newest:
                         arrived_k[rid] = m["k"]
                         self.expected.add(rid)
                         latest[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])

@@ -10,6 +10,17 @@ Lockstep: on ``pose(k)`` the robot waits until every expected in-neighbour's mes
 k−1 has arrived, then steps. A neighbour whose liveliness token disappears is no longer
 expected (and what it said is forgotten) until it speaks again. Real time: the robot steps as
 soon as ``pose(k)`` arrives, with the latest messages delivered.
+
+Hostile input (counted, never fatal). ``dropped_bad``: not a valid message of the expected kind,
+a valid message whose ``id`` is not the robot its key names (R1's estimate on R2's key, R3's pose
+on R1's pose key), or an unknown control order. ``dropped_stale``: a valid message whose tick
+cannot be genuine — at most one message per (source, tick) is accepted, the first, so a
+duplicate or older tick is dropped; so is an estimate more than one tick ahead of the newest
+pose this robot has seen (a neighbour can be at most one tick ahead: the plant does not publish
+pose k+1 before this robot's command of k) and, in lockstep, a pose other than the next tick.
+What these rules cannot catch is a forger that sends the right id and the right tick before the
+genuine sender (or, before this robot's first pose, any tick): only authenticated sessions (TLS,
+access control) can.
 """
 
 from __future__ import annotations
@@ -71,6 +82,8 @@ class RobotProcess:
         }
         self._pending_pose: tuple[int, float, tuple[float, float, float]] | None = None
         self._last_k = -1
+        self._pose_k: int | None = None  # newest pose tick accepted
+        self._est_k: dict[str, int] = {}  # per in-neighbour: newest estimate tick accepted
         self._started = False
 
     def subscriptions(self) -> list[str]:
@@ -159,11 +172,16 @@ class RobotProcess:
         except BadMessage:
             self.counters["dropped_bad"] += 1
             return
-        if m["id"] != self.id or m["k"] <= self._last_k:
+        if m["id"] != self.id:  # another robot's pose on this robot's key
+            self.counters["dropped_bad"] += 1
+            return
+        k, newest = m["k"], self._pose_k
+        if newest is not None and (k <= newest or (self.clock == "lockstep" and k != newest + 1)):
             self.counters["dropped_stale"] += 1
             return
         self.counters["received"] += 1
-        self._pending_pose = (m["k"], m["t"], m["pose"])
+        self._pose_k = k
+        self._pending_pose = (k, m["t"], m["pose"])
 
     def _handle_estimate(self, key: str, payload: bytes) -> None:
         try:
@@ -175,14 +193,20 @@ class RobotProcess:
         if m["id"] != src:  # a valid message on the wrong key
             self.counters["dropped_bad"] += 1
             return
+        k, last = m["k"], self._est_k.get(src)
+        if (last is not None and k <= last) or (self._pose_k is not None and k > self._pose_k + 1):
+            self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
+            return
         self.counters["received"] += 1
-        if self.node.receive(src, m["k"], m["z"]):
+        if self.node.receive(src, k, m["z"]):
+            self._est_k[src] = k
             self.expected[src] = True
 
     def _handle_alive(self, src: str, kind) -> None:
         if kind == self._delete:
             self.expected[src] = False
             self.node.forget(src)
+            self._est_k.pop(src, None)  # a restarted process may repeat the ticks it joins at
 
     def _handle_control(self, payload: bytes) -> bool:
         try:
@@ -190,7 +214,10 @@ class RobotProcess:
         except BadMessage:
             self.counters["dropped_bad"] += 1
             return False
-        return m["what"] == "stop"
+        if m["what"] == "stop":
+            return True
+        self.counters["dropped_bad"] += 1  # "stop" is the only order
+        return False
 
     def _try_step(self) -> None:
         pend = self._pending_pose

@@ -3,11 +3,18 @@
 It watches every process's liveliness token, collects their counters, announces the end of the
 run to the robots, and writes ``summary.json`` from the plant's record and the counters. It
 publishes an ``event`` for every process that appears or disappears.
+
+Hostile input (counted, never fatal): ``dropped_bad`` — not a valid message, a valid message of
+another kind than its key carries, stats whose ``id`` is not the process its key names (or no
+process that publishes stats: a robot or the plant) or whose counters cannot be written to
+``summary.json`` (NaN, bytes), a clock tick beyond the run;
+``dropped_stale`` — a clock tick not after the last one.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import queue
 import sys
@@ -25,6 +32,15 @@ from swarmrt.runtime.zconfig import ZenohOptions, open_session
 from swarmrt.topology import Topology, load_topology
 
 FINAL_STATS_WAIT_S = 1.5
+
+
+def _json_safe(value: Any) -> bool:
+    """True when ``value`` can go into summary.json as it is (strict JSON: no NaN, no bytes)."""
+    try:
+        json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError, RecursionError):
+        return False
+    return True
 
 
 class SupervisorProcess:
@@ -49,7 +65,9 @@ class SupervisorProcess:
         self.stats: dict[str, dict[str, Any]] = {}
         self.alive: set[str] = set()
         self.events: list[dict[str, Any]] = []
-        self.counters = {"pid": os.getpid(), "dropped_bad": 0}
+        self.counters = {"pid": os.getpid(), "dropped_bad": 0, "dropped_stale": 0}
+        self.stat_sources = {*topology.robot_ids, "plant"}  # the processes that publish stats
+        self.last_k = -1
         self.first_tick_at: float | None = None
         self.last_t = 0.0
 
@@ -111,13 +129,24 @@ class SupervisorProcess:
         except BadMessage:
             self.counters["dropped_bad"] += 1
             return None
-        if kind == "stats" and m["kind"] == "stats":
-            self.stats[m["id"]] = m["counters"]
-        elif kind == "clock" and m["kind"] == "clock":
-            if self.first_tick_at is None:
-                self.first_tick_at = time.perf_counter()
-            self.last_t = m["t"]
-        elif kind == "event" and m["kind"] == "event" and m["what"] == "run_end":
+        if m["kind"] != kind:  # a valid message on a key of another kind
+            self.counters["dropped_bad"] += 1
+        elif kind == "stats":
+            if (m["id"] != keys.last_chunk(key) or m["id"] not in self.stat_sources
+                    or not _json_safe(m["counters"])):
+                self.counters["dropped_bad"] += 1
+            else:
+                self.stats[m["id"]] = m["counters"]
+        elif kind == "clock":
+            if m["k"] > self.topology.ticks:
+                self.counters["dropped_bad"] += 1
+            elif m["k"] <= self.last_k:
+                self.counters["dropped_stale"] += 1
+            else:
+                if self.first_tick_at is None:
+                    self.first_tick_at = time.perf_counter()
+                self.last_k, self.last_t = m["k"], m["t"]
+        elif kind == "event" and m["what"] == "run_end":
             return m
         return None
 
@@ -155,7 +184,8 @@ class SupervisorProcess:
         plant = self.stats.get("plant", {})
         extra: dict[str, Any] = {
             "run_id": self.run_id,
-            "processes": {k: v for k, v in sorted(self.stats.items())},
+            # every process's counters, the supervisor's own included
+            "processes": {**dict(sorted(self.stats.items())), "supervisor": dict(self.counters)},
             "pids": {r: self.stats.get(r, {}).get("pid") for r in self.topology.robot_ids},
             "events": self.events,
         }
