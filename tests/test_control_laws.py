@@ -700,16 +700,19 @@ def test_pd_guard_bounds_speeds_and_no_guard_does_not(tmp_path: Path) -> None:
     29.7 m/s, R3), with the floor active on > 10 % of ticks (seen ≈ 26 %). Over the whole run,
     including t < 5 s, the floor still reaches 3.6e3 m/s (R3): the estimates start at the robots
     (init = "self") and γ = 10 drags them ~20 m in a fraction of a second — the desired point itself
-    moves at hundreds of m/s. The literal law reaches 1.8e6 m/s.
+    moves at hundreds of m/s. The literal law reaches 1.8e6 m/s over the whole run, > 100 × the
+    floor's (seen ≈ 500 ×).
     """
-    vmax, active = {}, {}
+    vmax, vmax_all, active = {}, {}, {}
     for guard in ("none", "floor"):
         topo, ts = run_triangle(tmp_path, guard, [f"follower.guard={guard}", "sim.duration=20"])
         late = ts["t"] >= 5.0
         vmax[guard] = max(float(np.max(np.abs(ts[f"{f}.v"][late]))) for f in topo.follower_ids)
+        vmax_all[guard] = max(float(np.max(np.abs(ts[f"{f}.v"]))) for f in topo.follower_ids)
         active[guard] = min(float(np.mean(ts[f"{f}.guard"] > 0.5)) for f in topo.follower_ids)
     assert vmax["none"] > 100.0
     assert vmax["floor"] < 60.0
+    assert vmax_all["none"] > 100.0 * vmax_all["floor"]
     assert active["none"] == 0.0
     assert active["floor"] > 0.10
 
