@@ -384,6 +384,30 @@ def report_cmd(
 
 
 @app.command()
+def summarize(
+    run_dir: Annotated[Path, typer.Argument(help="Folder of a run that ended without a summary")],
+    force: Annotated[bool, typer.Option(help="Rebuild even if summary.json exists")] = False,
+) -> None:
+    """Rebuild RUN_DIR/summary.json from what a killed run recorded (timeseries.csv and the
+    topology.toml written at its start); marked "complete": false unless every tick is there."""
+    from swarmrt.run import RunFolderError, summarize_run
+
+    try:
+        s = summarize_run(run_dir, force=force)
+    except RunFolderError as exc:
+        raise fail(str(exc), code=1) from None
+    except TopologyError as exc:
+        raise fail(str(exc)) from None
+    until = s["recorded_until_s"]
+    span = f"t = 0 … {until:g} s" if until is not None else "no tick"
+    console.print(
+        f"{run_dir / 'summary.json'}: rebuilt from {s['recorded_ticks']} recorded ticks ({span} "
+        f"of {s['duration_s']:g} s), complete: {str(s['complete']).lower()}",
+        highlight=False, markup=False,
+    )
+
+
+@app.command()
 def sweep(
     topology: TopologyArg,
     param: Annotated[list[str] | None, typer.Option(

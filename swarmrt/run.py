@@ -1,10 +1,19 @@
-"""Run folders and ``summary.json``: shared by ``swarmrt sim`` and ``swarmrt up``."""
+"""Run folders and ``summary.json``: shared by ``swarmrt sim`` and ``swarmrt up``.
+
+A run folder holds, from the moment the run starts, ``topology.toml`` (the topology exactly as
+run: the file after ``--set``/``--duration`` overrides, re-validated) and ``run.json`` (mode,
+clock, run id, source file, overrides); then ``timeseries.csv`` as the run goes and
+``summary.json`` at its end. A run killed before its end leaves no summary (or one marked
+incomplete): :func:`summarize_run` (``swarmrt summarize RUN_DIR``) rebuilds it from what was
+recorded, marked ``"complete": false`` unless every tick was recorded.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +23,12 @@ from swarmrt.recorder import TIMESERIES
 from swarmrt.topology import Topology
 
 SUMMARY = "summary.json"
+TOPOLOGY_COPY = "topology.toml"
+RUN_INFO = "run.json"
+
+
+class RunFolderError(ValueError):
+    """A run folder cannot be summarized; the message says why and what to do."""
 
 
 def default_run_dir(topology: Topology, root: str | Path = "runs") -> Path:
@@ -24,6 +39,100 @@ def default_run_dir(topology: Topology, root: str | Path = "runs") -> Path:
         n += 1
         path = Path(f"{base}-{n}")
     return path
+
+
+def _absolute_agents(data: Any, base: Path) -> Any:
+    """``agent = "file.py:Class"`` entries made absolute (they were relative to the source file's
+    folder; the copy lives in the run folder)."""
+    if isinstance(data, dict):
+        out = {}
+        for key, value in data.items():
+            if key == "agent" and isinstance(value, str) and ":" in value:
+                file, _, cls = value.rpartition(":")
+                if file.endswith(".py") and not Path(file).is_absolute():
+                    value = f"{(base / file).resolve()}:{cls}"
+            out[key] = _absolute_agents(value, base)
+        return out
+    if isinstance(data, list):
+        return [_absolute_agents(v, base) for v in data]
+    return data
+
+
+def write_run_start(
+    run_dir: Path,
+    topology: Topology,
+    topology_path: str | Path | None,
+    *,
+    mode: str,
+    clock: str,
+    overrides: Sequence[str] = (),
+    run_id: str | None = None,
+) -> None:
+    """Write ``topology.toml`` (the validated model, None fields left out) and ``run.json`` into
+    ``run_dir`` at the start of a run, so that a run killed at any moment can be summarized."""
+    import tomli_w
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    source = str(Path(topology_path).resolve()) if topology_path is not None else None
+    data = topology.model_dump(mode="json", exclude_none=True)
+    if topology_path is not None:
+        data = _absolute_agents(data, Path(topology_path).resolve().parent)
+    header = [f"# The topology of this run as it ran (swarmrt {__version__}, {mode}, {clock}).",
+              f"# Source: {source or '(built in memory)'}"]
+    header += [f"# --set {ov}" for ov in overrides]
+    header.append("# `swarmrt summarize RUN_DIR` reads it to rebuild summary.json after a crash.")
+    text = "\n".join(header) + "\n\n" + tomli_w.dumps(data)
+    tmp = run_dir / (TOPOLOGY_COPY + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, run_dir / TOPOLOGY_COPY)
+    write_json_atomic(run_dir / RUN_INFO, {
+        "swarmrt_version": __version__,
+        "mode": mode,
+        "clock": clock,
+        "run_id": run_id,
+        "topology": source,
+        "overrides": list(overrides),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    })
+
+
+def summarize_run(run_dir: str | Path, *, force: bool = False) -> dict[str, Any]:
+    """Rebuild ``summary.json`` of ``run_dir`` from its ``timeseries.csv`` and write it.
+
+    The summary holds the metrics of what was recorded (a killed run's last, partial line is
+    dropped), ``"complete"`` = every tick of the run was recorded, ``"rebuilt": true`` and
+    ``"recorded_until_s"``. Per-process counters are not in the record and are absent. An
+    existing ``summary.json`` (written by the run itself) is kept unless ``force``.
+    """
+    from swarmrt.topology import load_topology
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RunFolderError(f"{run_dir}: no such run folder")
+    if (run_dir / SUMMARY).exists() and not force:
+        raise RunFolderError(f"{run_dir / SUMMARY} exists (the run wrote it); "
+                             "--force rebuilds it from the record")
+    ts_path, topo_path = run_dir / TIMESERIES, run_dir / TOPOLOGY_COPY
+    if not topo_path.exists():
+        raise RunFolderError(f"{topo_path} is missing (a run of an older swarmrt, or not a run "
+                             "folder): nothing says which topology was run")
+    if not ts_path.exists() or not ts_path.read_text(encoding="utf-8").startswith("k,"):
+        raise RunFolderError(f"{ts_path}: nothing was recorded (the run stopped before its "
+                             "first tick)")
+    info: dict[str, Any] = {}
+    if (run_dir / RUN_INFO).exists():
+        info = json.loads((run_dir / RUN_INFO).read_text(encoding="utf-8"))
+    topology = load_topology(topo_path)
+    ts = load_timeseries(ts_path)
+    complete = len(ts["t"]) == topology.ticks + 1
+    extra = {"rebuilt": True, "run_id": info.get("run_id")}
+    summary = build_summary(run_dir, topology, None, mode=info.get("mode", "unknown"),
+                            clock=info.get("clock", "unknown"), wall_time_s=None,
+                            complete=complete, extra=extra)
+    summary["topology"] = info.get("topology")
+    write_json_atomic(run_dir / SUMMARY, summary)
+    return summary
 
 
 def write_json_atomic(path: Path, data: Any) -> None:

@@ -32,7 +32,7 @@ from swarmrt.linkfault import FaultyLinks, fault_summary, link_counters
 from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
-from swarmrt.run import SUMMARY, build_summary, write_json_atomic
+from swarmrt.run import SUMMARY, build_summary, write_json_atomic, write_run_start
 from swarmrt.topology import Topology
 
 Progress = Callable[[int, int], None]
@@ -64,6 +64,7 @@ def run_sim(
                          "`swarmrt up` (the in-process simulator has no processes)")
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    write_run_start(run_dir, topology, topology_path, mode="sim", clock="lockstep")
     ids = topology.robot_ids
     links: FaultyLinks | None = None
     if link_filter is None:

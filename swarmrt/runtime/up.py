@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarmrt.run import SUMMARY
+from swarmrt.run import SUMMARY, write_run_start
 from swarmrt.runtime.proc import PARENT_ENV
 from swarmrt.runtime.zconfig import ZenohOptions, free_port
 from swarmrt.topology import Topology
@@ -267,6 +267,8 @@ def run_up(
     """Run ``topology`` as separate processes and wait for the summary."""
     opts = opts or UpOptions()
     launcher = Launcher(topology, topology_path, run_dir, opts)
+    write_run_start(run_dir, topology, topology_path, mode="up", clock=opts.clock,
+                    overrides=opts.overrides, run_id=launcher.run_id)
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
