@@ -12,7 +12,9 @@ writing ``timeseries.csv`` into a temporary folder, then the metrics and ``summa
 
 Each case runs ``--runs`` times (3) in this one process and the median is printed, both for the
 tick loop alone (``summary.wall_time_s``, which includes recording) and end to end (agent
-construction + loop + metrics + summary). Output is a Markdown table.
+construction + loop + metrics + summary), and end to end per *CPU* second of this process
+(``time.process_time``), which stays meaningful when other work shares the cores. Output is a
+Markdown table.
 
 Run from the repository root, on an otherwise idle machine::
 
@@ -66,17 +68,18 @@ def generated_topology(n_robots: int, duration: float) -> Topology:
     return validate_raw(raw, f"<generated {n_robots} robots>")
 
 
-def measure(topology: Topology, runs: int) -> tuple[float, float]:
-    """Median real-time factors (loop only, end to end) over ``runs`` runs."""
-    loop, total = [], []
+def measure(topology: Topology, runs: int) -> tuple[float, float, float]:
+    """Median real-time factors (loop only, end to end, end to end per CPU s) over ``runs`` runs."""
+    loop, total, cpu = [], [], []
     with tempfile.TemporaryDirectory(prefix="swarmrt-bench-") as tmp:
         for n in range(runs):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = run_sim(topology, Path(tmp) / f"run{n}")
-            wall = time.perf_counter() - t0
+            wall, used = time.perf_counter() - t0, time.process_time() - c0
             loop.append(topology.sim.duration / res.summary["wall_time_s"])
             total.append(topology.sim.duration / wall)
-    return statistics.median(loop), statistics.median(total)
+            cpu.append(topology.sim.duration / used)
+    return statistics.median(loop), statistics.median(total), statistics.median(cpu)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -100,16 +103,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     print()
     print(
         "| scenario | robots | simulated [s] | ticks | RTF loop | RTF end to end"
-        " | robot-ticks/s (loop) |"
+        " | RTF per CPU s | robot-ticks/s (loop) |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for topo in cases:
-        rtf_loop, rtf_total = measure(topo, args.runs)
+        rtf_loop, rtf_total, rtf_cpu = measure(topo, args.runs)
         n = len(topo.robots)
         rate = rtf_loop * n / topo.sim.dt
         print(
             f"| {topo.name} | {n} | {topo.sim.duration:g} | {topo.ticks} | {rtf_loop:.1f} | "
-            f"{rtf_total:.1f} | {rate:,.0f} |"
+            f"{rtf_total:.1f} | {rtf_cpu:.1f} | {rate:,.0f} |"
         )
 
 
