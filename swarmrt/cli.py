@@ -206,6 +206,7 @@ def monitor_cmd(
     topology: Annotated[Path | None, typer.Option(
         help="Scenario file; default: ask the swarm (swarmrt/<run>/topology)")] = None,
     set_: SetOpt = None,
+    fault: FaultOpt = None,
     every: Annotated[int, typer.Option(help="Log every n-th tick (and the last)")] = 1,
     queue: Annotated[int, typer.Option(
         help="Frames buffered before the monitor drops (and counts) new ones")] = 512,
@@ -232,7 +233,7 @@ def monitor_cmd(
         raise fail(f"--zmode {zmode!r}: use client or peer")
     if zenoh_config is not None and not zenoh_config.is_file():
         raise fail(f"--zenoh-config {zenoh_config}: file not found")
-    topo = load_or_exit(topology, set_) if topology is not None else None
+    topo = load_or_exit(topology, set_, faults=fault) if topology is not None else None
     if parsed.kind == "save" and out is None:
         out = Path("runs") / f"monitor-{run_id}.rrd"
     stop = threading.Event()

@@ -48,11 +48,19 @@ Link state (healthy / delayed / dropping / down) of an edge ``src -> dst`` at a 
    its estimates was missing in the last ``window_s``; *delayed* when its estimate of tick k
    arrived after the plant had announced tick k + ``delay_ticks`` (Zenoh host only);
 3. the receiver's own counters (``stats`` messages of robot ``dst``: ``links["src->dst"]``
-   ``dropped`` / ``delayed``): *dropping* / *delayed* while the last report shows an increase.
+   ``dropped`` / ``delayed``): *dropping* / *delayed* while the last report shows an increase;
+4. the topology's network faults (``delay``, ``loss``, ``link_down``/``link_up``, ``topology``),
+   through the same seeded schedule the receivers use (:class:`swarmrt.linkfault.FaultyLinks`,
+   a pure function of seed, faults, link and tick): *down* while the link is down, *dropping*
+   when a message published on it in the last ``window_s`` is lost, *delayed* when the message
+   published at this tick is delivered later than the next tick. The edges drawn are the edge
+   set in force at each tick (a ``topology`` switch shows).
 
-Faults are applied on the receiver's side (:class:`swarmrt.node.LinkFilter`); a monitor sees the
-published messages, so without (1) or (3) it cannot see a receiver-side loss or delay — it shows
-what it can prove. In the in-process simulator only (1) and the publication part of (2) apply.
+Faults are applied on the receiver's side (:class:`swarmrt.node.LinkFilter`); what a monitor
+sees on the bus are the published messages, so (2) only shows what happens at the publisher;
+(4) needs the topology the swarm runs — with its faults (the ``swarmrt/<run>/topology`` query,
+or ``--topology FILE`` plus the same ``--fault`` options). In the in-process simulator (1), (4)
+and the publication part of (2) apply.
 
 Cost and decimation. Frames are buffered and sent with ``rr.send_columns`` every ``batch`` logged
 frames or ``flush_s`` seconds of wall time, whichever comes first (one ``rr.log`` call costs
@@ -221,8 +229,17 @@ class LinkStates:
         down_after_s: float = 1.0,
         window_s: float = 1.0,
         delay_ticks: int = 2,
+        schedule: Any = None,
+        links: Iterable[tuple[str, str]] = (),
     ):
         self._ids = list(robot_ids)
+        # the fault schedule (a LinkFilter with link_state, e.g. swarmrt.linkfault.FaultyLinks):
+        # the fate of every message, computed exactly as the receivers compute it
+        self.schedule = schedule
+        self._links = list(links)
+        self._sched: dict[str, LinkState] = {}
+        self._active: dict[str, bool] = {}
+        self._sched_drops: dict[str, deque[int]] = {edge_name(*e): deque() for e in self._links}
         self.down_ticks = max(1, round(down_after_s / dt))
         self.window_ticks = max(1, round(window_s / dt))
         self.delay_ticks = delay_ticks
@@ -280,6 +297,35 @@ class LinkStates:
             else:
                 s = "healthy"
             self._source[rid] = s
+        if self.schedule is not None:
+            self._observe_schedule(k)
+
+    def _observe_schedule(self, k: int) -> None:
+        from swarmrt.node import LINK_ABSENT, LINK_DOWN
+
+        for src, dst in self._links:
+            link = edge_name(src, dst)
+            st = self.schedule.link_state(src, dst, k)
+            self._active[link] = st != LINK_ABSENT
+            drops = self._sched_drops[link]
+            while drops and drops[0] <= k - self.window_ticks:
+                drops.popleft()
+            if st == LINK_DOWN:
+                self._sched[link] = "down"
+                continue
+            deliver = self.schedule.admit(src, dst, k)
+            if deliver is None and st != LINK_ABSENT:
+                drops.append(k)
+            if drops:
+                self._sched[link] = "dropping"
+            elif deliver is not None and deliver > k + 1:
+                self._sched[link] = "delayed"
+            else:
+                self._sched[link] = "healthy"
+
+    def active(self, src: str, dst: str) -> bool:
+        """Whether the link is in the edge set in force (per the schedule; True without one)."""
+        return self._active.get(edge_name(src, dst), True)
 
     def state(self, src: str, dst: str) -> LinkState:
         link = edge_name(src, dst)
@@ -287,8 +333,22 @@ class LinkStates:
             self._explicit.get(link, "healthy"),
             self._source.get(src, "healthy"),
             self._from_stats.get(link, "healthy"),
+            self._sched.get(link, "healthy"),
         )
         return max(cands, key=_SEVERITY.__getitem__)
+
+
+def fault_schedule(topology: Topology) -> Any:
+    """The topology's network-fault schedule (:class:`swarmrt.linkfault.FaultyLinks`), or None
+    when it declares no network fault. It is a pure function of (seed, faults, link, tick), so
+    the monitor knows the fate of every message exactly as the receivers do, in any process."""
+    from swarmrt.faults import NETWORK_KINDS
+
+    if not any(getattr(f, "kind", None) in NETWORK_KINDS for f in topology.faults):
+        return None
+    from swarmrt.linkfault import FaultyLinks
+
+    return FaultyLinks(topology)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -418,7 +478,7 @@ def _legend(topology: Topology) -> str:
 
 World frame, metres, y up. Time: `sim_time` (simulation seconds).
 
-* **filled triangle** — a robot at its true pose, pointing along θ; the fading line is its trail
+* **thick triangle** — a robot at its true pose, pointing along θ; the fading line is its trail
 * **outline triangle** in a follower's colour — that follower's *estimate of the leader*
 * **cross** — a follower's formation target p_r + Δ_i; **grey polygon** — the desired formation
 * **grey triangle / line** — the reference robot R_r and its path
@@ -468,9 +528,13 @@ class RerunLogger:
         self.dt = topology.sim.dt
         self.ticks = topology.ticks
         self.size = robot_size if robot_size is not None else default_robot_size(topology)
+        schedule = fault_schedule(topology)
         self.edges: list[tuple[str, str]] = list(topology.effective_edges())
-        self._known_edges: list[tuple[str, str]] = list(self.edges)
-        self.links = link_states or LinkStates(self.ids, self.dt)
+        # every link that can carry messages during the run (a topology switch brings in more)
+        self._known_edges: list[tuple[str, str]] = list(
+            dict.fromkeys([*self.edges, *(schedule.edges if schedule is not None else ())]))
+        self.links = link_states or LinkStates(self.ids, self.dt, schedule=schedule,
+                                               links=self._known_edges)
         self._shape = _triangle(self.size)
         step = max(1, round(trail_s / self.dt / trail_points))
         trail_points -= trail_points % trail_pieces
@@ -618,13 +682,22 @@ class RerunLogger:
             "guard": [frame.diag.get(r, {}).get("guard", math.nan) for r in self.followers],
             "S": frame.diag.get(self.leader, {}).get("S", math.nan),
             "h": self._received - 1,
-            "edges": {(s, d): self.links.state(s, d) for s, d in self.edges},
+            "edges": self._edge_states(),
             "dropped": frame.dropped,
         }
         self._buf.append(row)
         self.samples += 1
         if len(self._buf) >= self.batch or time.monotonic() - self._last_send >= self.flush_s:
             self.flush()
+
+    def _edge_states(self) -> dict[tuple[str, str], LinkState]:
+        """State of every link in force now: the schedule's edge set when there is one, else
+        the topology's (or the last ``topology_switch`` event's)."""
+        if self.links.schedule is not None:
+            edges = [e for e in self._known_edges if self.links.active(*e)]
+        else:
+            edges = self.edges
+        return {(s, d): self.links.state(s, d) for s, d in edges}
 
     def _estimate_of(self, frame: Frame, rid: str) -> tuple[float, ...]:
         d = frame.diag.get(rid)

@@ -131,6 +131,45 @@ def test_lockstep_trajectories_identical_with_and_without_monitor(tmp_path, reru
     assert a == b
 
 
+def _edge_states(rrd: Path) -> dict[str, list[tuple[float, str]]]:
+    """Per edge: (t, state) where the state changes; "absent" where no arrow is drawn."""
+    by_rgb = {c[:3]: name for name, c in M.LINK_COLORS.items()}
+    out: dict[str, list[tuple[float, str]]] = {}
+    for name in ("R0->R1", "R1->R2", "R2->R3", "R0->R2", "R0->R3"):
+        t, cols = _rows(rrd, M.edge_path(name))
+        runs: list[tuple[float, str]] = []
+        for ti, c in zip(t, cols, strict=True):
+            rgb = ((c[0] >> 24) & 255, (c[0] >> 16) & 255, (c[0] >> 8) & 255) if c else None
+            st = by_rgb[rgb] if rgb else "absent"
+            if not runs or runs[-1][1] != st:
+                runs.append((round(float(ti), 2), st))
+        out[name] = runs
+    return out
+
+
+def test_edges_show_the_fault_schedule(tmp_path, rerun_env):
+    run = tmp_path / "run"
+    res = _sim_cli(run, "--monitor", "save",
+                   "--fault", "loss links=R1->R2 rate=0.3 start=2 end=4",
+                   "--fault", "delay links=R0->R1 ms=100 start=5 end=7",
+                   "--fault", "link_down links=R2->R3 at=8 end=9",
+                   "--fault", "topology at=10 to=[R0->R1, R0->R2, R0->R3]",
+                   duration=12.0)
+    assert "dropped" in res.output
+    got = _edge_states(run / M.MONITOR_RRD)
+    # lost messages from 2 s to 4 s; 'dropping' lasts the 1 s window after the last loss
+    assert got["R1->R2"][0] == (0.0, "healthy"), got["R1->R2"]
+    assert got["R1->R2"][1][1] == "dropping" and 2.0 <= got["R1->R2"][1][0] < 2.1
+    assert got["R1->R2"][2][1] == "healthy" and 4.5 < got["R1->R2"][2][0] <= 5.0
+    # 100 ms late from 5 s; kept order holds the next messages until 7.09 s
+    assert got["R0->R1"] == [(0.0, "healthy"), (5.0, "delayed"), (7.09, "healthy")]
+    assert got["R2->R3"] == [(0.0, "healthy"), (8.0, "down"), (9.0, "healthy"), (10.0, "absent")]
+    # the switch at 10 s: the chain goes, the star comes
+    assert got["R1->R2"][-1] == (10.0, "absent")
+    assert got["R0->R2"] == [(0.0, "absent"), (10.0, "healthy")]
+    assert got["R0->R3"] == [(0.0, "absent"), (10.0, "healthy")]
+
+
 def test_bad_monitor_mode_is_one_line_error(tmp_path):
     res = CliRunner().invoke(app, ["sim", str(TRIANGLE), "--out", str(tmp_path / "x"),
                                    "--monitor", "bogus"])
@@ -268,7 +307,8 @@ class _FakeSwarm:
 
 
 def test_zenoh_monitor_drops_frames_when_slow_never_blocks(tmp_path, rerun_env):
-    topo = load_topology(TRIANGLE, ["sim.duration=3"])
+    # the topology the swarm answers with carries a fault: the monitor learns it from the query
+    topo = load_topology(TRIANGLE, ["sim.duration=3"], ["loss links=R1->R2 rate=0.5 start=1"])
     run = f"mon-drop-{os.getpid()}"
     swarm = _FakeSwarm(topo, run)
     ready = threading.Event()
@@ -303,6 +343,9 @@ def test_zenoh_monitor_drops_frames_when_slow_never_blocks(tmp_path, rerun_env):
     t, dropped = _rows(tmp_path / "m.rrd", "plots/monitor/dropped_frames")
     assert len(t) == c.frames_logged and dropped[-1][0] <= c.frames_dropped
     assert dropped[-1][0] > 0
+    states = _edge_states(tmp_path / "m.rrd")["R1->R2"]
+    assert states[0] == (0.0, "healthy") and "dropping" in {st for _, st in states}
+    assert min(t for t, st in states if st == "dropping") >= 1.0
 
 
 @pytest.mark.processes
