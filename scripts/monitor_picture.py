@@ -1,11 +1,18 @@
-"""Regenerate ``docs/monitor.png``: the Rerun viewer watching a running ``swarmrt up`` swarm.
+"""Regenerate the viewer pictures in ``docs/``: the Rerun viewer watching a running swarm.
 
-Everything runs on this machine, on loopback: a headless Rerun viewer (Mesa's lavapipe is
-enough), a Zenoh router, ``swarmrt monitor --mode connect=<viewer>`` and ``swarmrt up
---clock realtime``; the picture is taken while the swarm runs. Rerun's analytics are off (a
-private config, see :func:`swarmrt.monitor.isolated_rerun_env`).
+Everything runs on this machine, on loopback, with a headless Rerun viewer (Mesa's lavapipe is
+enough); the picture is taken while the swarm runs. Rerun's analytics are off (a private
+config, see :func:`swarmrt.monitor.isolated_rerun_env`).
+
+* default: a Zenoh router, ``swarmrt monitor --mode connect=<viewer>`` and ``swarmrt up --clock
+  realtime`` — separate processes (``docs/monitor.png``);
+* ``--in-process --fault …``: ``swarmrt sim`` paced to real time with network faults, so that
+  the edges show their link states (``docs/monitor-faults.png``).
 
     python scripts/monitor_picture.py [--out docs/monitor.png] [--at 8] [--duration 20]
+    python scripts/monitor_picture.py --in-process --out docs/monitor-faults.png --at 8 \
+        --fault 'loss links=R1->R2 rate=0.3 start=6 end=10' \
+        --fault 'delay links=R0->R1 ms=100 start=7 end=10' --fault 'link_down links=R2->R3 at=7.5'
 """
 
 from __future__ import annotations
@@ -115,15 +122,36 @@ def make_picture(out: Path, topology_path: Path, at_s: float, duration_s: float,
         viewer.stop()
 
 
+def make_in_process_picture(out: Path, topology_path: Path, at_s: float, duration_s: float,
+                            faults: list[str], size: str = "1600x1000") -> float:
+    """The in-process simulator paced to real time (same logger, same blueprint)."""
+    work = Path(tempfile.mkdtemp(prefix="swarmrt-picture-"))
+    env = M.isolated_rerun_env(work / "rerun")
+    env.update(XDG_RUNTIME_DIR=str(work / "xdg-run"))
+    Path(env["XDG_RUNTIME_DIR"]).mkdir(mode=0o700)
+    topo = load_topology(topology_path, [f"sim.duration={duration_s}"], faults)
+    viewer = M.start_viewer("headless", env=env, log_path=work / "viewer.log",
+                            extra_args=["--window-size", size])
+    try:
+        return M.capture_running_swarm(topo, viewer, out, work / "run", at_s=at_s, speed=1.0)
+    finally:
+        viewer.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "monitor.png")
     p.add_argument("--topology", type=Path, default=ROOT / "topologies" / "triangle.toml")
     p.add_argument("--at", type=float, default=8.0, help="simulation time of the picture [s]")
     p.add_argument("--duration", type=float, default=20.0)
+    p.add_argument("--in-process", action="store_true", help="swarmrt sim instead of swarmrt up")
+    p.add_argument("--fault", action="append", default=[], help="with --in-process")
     ns = p.parse_args(argv)
     ns.out.parent.mkdir(parents=True, exist_ok=True)
-    taken = make_picture(ns.out, ns.topology, ns.at, ns.duration)
+    if ns.in_process:
+        taken = make_in_process_picture(ns.out, ns.topology, ns.at, ns.duration, ns.fault)
+    else:
+        taken = make_picture(ns.out, ns.topology, ns.at, ns.duration)
     print(f"{ns.out}: the viewer at t = {taken:.2f} s of a {ns.duration:g} s real-time run")
     return 0
 

@@ -1200,7 +1200,7 @@ def screenshot(viewer_url: str, png: Path) -> None:
     ViewerClient.connect(viewer_url).save_screenshot(str(Path(png).resolve()))
 
 
-def zoom_bounds(topology: Topology, t: float, margin: float = 10.0) -> tuple[float, ...]:
+def zoom_bounds(topology: Topology, t: float, margin: float = 5.0) -> tuple[float, ...]:
     """World-view bounds (x_min, x_max, y_min, y_max) [m] around the desired formation at t,
     16:10 for a wide view."""
     ref = topology.reference
