@@ -405,8 +405,8 @@ def _headless_viewer_or_skip(env: dict, log: Path) -> M.Viewer:
         return M.start_viewer("headless", env=env, log_path=log,
                               extra_args=["--window-size", "1280x800"])
     except (RuntimeError, TimeoutError, FileNotFoundError) as exc:
-        tail = log.read_text(errors="replace")[-400:] if log.exists() else ""
-        if "graphics adapter" in tail or "render context" in tail or "Vulkan" in tail:
+        text = log.read_text(errors="replace") if log.exists() else ""
+        if "graphics adapter" in text or "render context" in text or "render state" in text:
             pytest.skip(f"the headless Rerun viewer found no graphics adapter here ({exc}); "
                         "install Mesa's Vulkan driver (Debian: mesa-vulkan-drivers)")
         raise
