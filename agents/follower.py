@@ -72,6 +72,19 @@ class FollowerAgent(Agent):
             self._z = (pose[0] - dx, pose[1] - dy, pose[2], 0.0, 0.0)
         return self._z
 
+    def rejoin(self, pose: Pose, heard) -> State5:
+        """After a restart the estimate starts from what the neighbours say: the leader's state
+        when heard directly, else the mean of the neighbours' estimates (their consensus)."""
+        msg = self.initial_message(pose)
+        self._prev_omega = None
+        if self._kind != "distributed" or not heard:
+            return msg
+        if self._leader in heard:
+            self._z = tuple(heard[self._leader])  # type: ignore[assignment]
+        else:
+            self._z, _ = consensus_estimate([tuple(z) for z in heard.values()])
+        return self._z
+
     def _estimate(self, obs: Observation) -> tuple[State5, EstimatorRate]:
         inputs = obs.inputs
         peers = [inputs[j] for j in self._peer_order if j in inputs]

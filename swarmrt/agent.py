@@ -82,6 +82,12 @@ class Agent(ABC):
     def step(self, obs: Observation) -> Output:
         """Advance one tick."""
 
+    def rejoin(self, pose: Pose, heard: Mapping[str, State5]) -> State5:
+        """Re-initialise after a restart, from the robot's pose and what its in-neighbours said
+        (their latest messages, possibly empty); returns the message published as tick k−1.
+        The default ignores ``heard`` and starts as at tick 0."""
+        return self.initial_message(pose)
+
 
 AgentFactory = Callable[["RobotSpec", "Topology"], Agent]
 _REGISTRY: dict[str, type[Agent]] = {}

@@ -272,6 +272,8 @@ def up(
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable)")] = None,
     zenoh_config: Annotated[Path | None, typer.Option(help="Zenoh JSON5 config file used as the base")] = None,
     start_timeout: Annotated[float, typer.Option(help="Seconds the plant waits for every robot at the start")] = 30.0,
+    fault: FaultOpt = None,
+    report: Annotated[bool, typer.Option("--report", help="Write figures and report.md at the end")] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot."""
@@ -286,7 +288,8 @@ def up(
     overrides = list(set_ or [])
     if duration is not None:
         overrides.append(f"sim.duration={duration!r}")
-    topo = load_or_exit(topology, overrides)
+    topo = load_or_exit(topology, overrides, faults=fault)
+    warn_faults(topo)
     if run_id is not None:
         try:
             check_run_id(run_id)
@@ -301,6 +304,7 @@ def up(
         zenoh=ZenohOptions(connect=tuple(connect or ()), listen=tuple(listen or ()), config_file=zenoh_config),
         start_timeout=start_timeout,
         overrides=tuple(overrides),
+        faults=tuple(fault or ()),
     )
     show = progress and sys.stderr.isatty()
     with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
@@ -317,6 +321,10 @@ def up(
                 f"{j.get('p50', float('nan')):.3f} ms, p99 {j.get('p99', float('nan')):.3f} ms",
                 highlight=False,
             )
+        if topo.faults:
+            console.print(fault_line(result.summary), highlight=False)
+        if report:
+            write_report(result.run_dir, topo)
     console.print(f"run folder: {result.run_dir} (run id {result.run_id})", highlight=False)
     if result.error:
         raise fail(result.error, code=1)

@@ -291,3 +291,59 @@ def fault_summary(
         "restarts": [dict(r) for r in restarts],
         "disturbances": [dict(d) for d in disturbances],
     }
+
+
+# ----------------------------------------------------------------------------------------------
+# counters across processes (robot stats messages)
+
+
+def counters_to_wire(c: LinkCounters) -> dict[str, Any]:
+    """A link's counters as a msgpack-able map (histogram keys as strings)."""
+    return {
+        "arrived": c.arrived,
+        "delivered": c.delivered,
+        "dropped": c.dropped,
+        "delayed": c.delayed,
+        "absent": c.absent,
+        "latency": {str(k): v for k, v in c.latency.items()},
+        "epochs": {str(k): v for k, v in c.epochs.items()},
+    }
+
+
+def counters_from_wire(d: dict[str, Any]) -> LinkCounters:
+    """Inverse of :func:`counters_to_wire` (tolerates missing fields)."""
+    return LinkCounters(
+        arrived=int(d.get("arrived", 0)),
+        delivered=int(d.get("delivered", 0)),
+        dropped=int(d.get("dropped", 0)),
+        delayed=int(d.get("delayed", 0)),
+        absent=int(d.get("absent", 0)),
+        latency={int(k): int(v) for k, v in (d.get("latency") or {}).items()},
+        epochs={int(k): int(v) for k, v in (d.get("epochs") or {}).items()},
+    )
+
+
+def sum_link_counters(
+    stats_by_process: Mapping[tuple[str, int], Mapping[str, Any]],
+) -> dict[Edge, LinkCounters]:
+    """Add up the ``links`` counters that robot processes reported, per link ``(src, dst)``.
+
+    ``stats_by_process`` maps (robot id, pid) to that process's last stats counters; a robot that
+    was restarted has several processes, whose counts add.
+    """
+    out: dict[Edge, LinkCounters] = {}
+    for counters in stats_by_process.values():
+        for name, wire in (counters.get("links") or {}).items():
+            src, _, dst = name.partition("->")
+            c = counters_from_wire(wire)
+            acc = out.setdefault((src, dst), LinkCounters())
+            acc.arrived += c.arrived
+            acc.delivered += c.delivered
+            acc.dropped += c.dropped
+            acc.delayed += c.delayed
+            acc.absent += c.absent
+            for k, v in c.latency.items():
+                acc.latency[k] = acc.latency.get(k, 0) + v
+            for k, v in c.epochs.items():
+                acc.epochs[k] = acc.epochs.get(k, 0) + v
+    return out

@@ -199,6 +199,7 @@ class PlantProcess:
         last_stats = time.monotonic()
         for k in range(ticks + 1):
             t = k * dt
+            self.plant.disturb(k)
             self._publish_tick(k, t)
             outs: dict[str, Output | None] = dict.fromkeys(self.ids)
             got: set[str] = set()
@@ -278,6 +279,7 @@ class PlantProcess:
                 self.plant.advance()
             if self.stop.is_set():
                 return False
+            self.plant.disturb(k)
             prev_poses = dict(self.plant.poses)
             sent_at = time.perf_counter()
             self._publish_tick(k, k * dt)
@@ -317,7 +319,8 @@ class PlantProcess:
                 return
 
     def _publish_stats(self, final: bool, complete: bool) -> None:
-        counters = dict(self.counters, final=final, complete=complete, clock=self.clock)
+        counters = dict(self.counters, final=final, complete=complete, clock=self.clock,
+                        disturbances=self.plant.applied)
         if self.clock == "realtime":
             n = max(1, self.counters["ticks"] * max(1, len(self.ids)))
             counters["deadline_miss_rate"] = self.counters["deadline_misses"] / n
@@ -342,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     install_stop_handlers(stop)
     watch_parent(stop)
-    topo = load_topology(ns.topology, ns.overrides)
+    topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
     proc = PlantProcess(topo, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
                         ns.start_timeout, stop)
     return proc.run()

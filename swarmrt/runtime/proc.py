@@ -82,4 +82,5 @@ def add_common_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("topology", type=Path)
     p.add_argument("--run-id", required=True)
     p.add_argument("--set", dest="overrides", action="append", default=[])
+    p.add_argument("--fault", dest="faults", action="append", default=[])
     add_zenoh_args(p)

@@ -35,6 +35,7 @@ from typing import Any
 
 from swarmrt import keys, messages
 from swarmrt.agent import make_agent
+from swarmrt.linkfault import FaultyLinks, counters_to_wire
 from swarmrt.messages import BadMessage
 from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.runtime.proc import (
@@ -48,6 +49,7 @@ from swarmrt.topology import Topology, load_topology
 
 STATS_EVERY_S = 1.0
 LINGER_S = 0.05
+REJOIN_WAIT_S = 1.0
 
 
 class RobotProcess:
@@ -60,6 +62,7 @@ class RobotProcess:
         clock: str = "lockstep",
         link_filter: LinkFilter | None = None,
         stop: threading.Event | None = None,
+        rejoin: bool = False,
     ):
         self.topology = topology
         self.id = robot_id
@@ -68,8 +71,11 @@ class RobotProcess:
         self.clock = clock
         self.stop = stop or threading.Event()
         spec = topology.robot(robot_id)
-        nbrs = topology.in_neighbours()[robot_id]
-        self.node = RobotNode(make_agent(spec, topology), robot_id, nbrs, link_filter)
+        # the network faults of the topology, applied on the receiving side exactly as in `sim`;
+        # in-neighbours are every *potential* link (topology switches may bring links in)
+        links = FaultyLinks(topology)
+        nbrs = links.in_neighbours()[robot_id]
+        self.node = RobotNode(make_agent(spec, topology), robot_id, nbrs, link_filter or links)
         self.expected: dict[str, bool] = dict.fromkeys(nbrs, True)
         self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.counters: dict[str, Any] = {
@@ -85,6 +91,9 @@ class RobotProcess:
         self._pose_k: int | None = None  # newest pose tick accepted
         self._est_k: dict[str, int] = {}  # per in-neighbour: newest estimate tick accepted
         self._started = False
+        self.rejoin = rejoin  # restarted mid-run: initialise from what the neighbours say
+        self._heard: dict[str, tuple[float, ...]] = {}
+        self._born = time.monotonic()
 
     def subscriptions(self) -> list[str]:
         """Every key expression this robot subscribes to (liveliness keys included)."""
@@ -110,11 +119,19 @@ class RobotProcess:
 
     # -- main loop -------------------------------------------------------------------------------
 
-    def run(self) -> int:
+    def run(self, standby: bool = False) -> int:
+        """Serve the robot until told to stop. ``standby``: a warm spare — everything is loaded
+        and the session open, but the robot takes over (subscribes, declares its token, rejoins)
+        only when a line arrives on standard input."""
         import zenoh
 
         session = open_session(self.zopts)
         try:
+            if standby:
+                print("standby ready", flush=True)
+                if not sys.stdin.readline() or self.stop.is_set():
+                    return 0
+                self._born = time.monotonic()
             run, rid = self.run_id, self.id
             subs = []
             for key in self.subscriptions():
@@ -198,6 +215,7 @@ class RobotProcess:
             self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
             return
         self.counters["received"] += 1
+        self._heard[src] = m["z"]
         if self.node.receive(src, k, m["z"]):
             self._est_k[src] = k
             self.expected[src] = True
@@ -226,10 +244,16 @@ class RobotProcess:
         k, t, pose = pend
         first = not self._started
         if first:
-            # tick −1: every robot publishes its initial message when the run starts (a robot
-            # that joins late publishes it as tick k−1 of the first tick it sees)
+            if self.rejoin:
+                # a restarted robot listens (up to REJOIN_WAIT_S) before it speaks again
+                if not self._heard and time.monotonic() - self._born < REJOIN_WAIT_S:
+                    return
+                z0 = self.node.agent.rejoin(pose, self._heard)
+            else:
+                # tick −1: every robot publishes its initial message when the run starts (a
+                # robot that joins late publishes it as tick k−1 of the first tick it sees)
+                z0 = self.node.agent.initial_message(pose)
             self._started = True
-            z0 = self.node.agent.initial_message(pose)
             self._pub_est.put(messages.estimate(self.id, k - 1, z0))
             self.counters["sent"] += 1
         # a late joiner cannot wait for messages of k−1: they were sent before it subscribed
@@ -246,15 +270,7 @@ class RobotProcess:
         self.counters["ticks"] += 1
 
     def _publish_stats(self, final: bool) -> None:
-        links = {
-            f"{src}->{self.id}": {
-                "arrived": c.arrived,
-                "delivered": c.delivered,
-                "dropped": c.dropped,
-                "delayed": c.delayed,
-            }
-            for src, c in self.node.links.items()
-        }
+        links = {f"{src}->{self.id}": counters_to_wire(c) for src, c in self.node.links.items()}
         counters = dict(self.counters, links=links, final=final)
         try:
             self._pub_stats.put(
@@ -271,16 +287,21 @@ def main(argv: list[str] | None = None) -> int:
     add_common_args(p)
     p.add_argument("--robot", required=True)
     p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--rejoin", action="store_true",
+                   help="restarted mid-run: initialise the estimate from the neighbours")
+    p.add_argument("--standby", action="store_true",
+                   help="a warm spare: load, then wait for a line on stdin to take over (rejoins)")
     ns = p.parse_args(argv)
     stop = threading.Event()
     install_stop_handlers(stop)
     watch_parent(stop)
-    topo = load_topology(ns.topology, ns.overrides)
+    topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
     if ns.robot not in topo.robot_ids:
         print(f"error: robot {ns.robot!r} is not in {ns.topology}", file=sys.stderr)
         return 2
-    proc = RobotProcess(topo, ns.robot, ns.run_id, zenoh_options(ns), ns.clock, stop=stop)
-    return proc.run()
+    proc = RobotProcess(topo, ns.robot, ns.run_id, zenoh_options(ns), ns.clock, stop=stop,
+                        rejoin=ns.rejoin or ns.standby)
+    return proc.run(standby=ns.standby)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt import keys, messages
+from swarmrt.linkfault import FaultyLinks, fault_summary, sum_link_counters
 from swarmrt.messages import BadMessage
 from swarmrt.recorder import TIMESERIES
 from swarmrt.run import SUMMARY, build_summary, write_json_atomic
@@ -67,6 +68,13 @@ class SupervisorProcess:
         self.events: list[dict[str, Any]] = []
         self.counters = {"pid": os.getpid(), "dropped_bad": 0, "dropped_stale": 0}
         self.stat_sources = {*topology.robot_ids, "plant"}  # the processes that publish stats
+        self.stats_by_pid: dict[tuple[str, int], dict[str, Any]] = {}
+        self.crashes: list[dict[str, Any]] = []
+        self.ordered: dict[str, float] = {}  # robot → sim time its crash was ordered
+        self.crashed: dict[str, float] = {}  # robot → wall (monotonic) time its token went
+        self.restarts: list[dict[str, Any]] = []
+        self.pending_crashes = sorted(
+            (f for f in topology.faults if f.kind == "crash"), key=lambda f: f.at)
         self.last_k = -1
         self.first_tick_at: float | None = None
         self.last_t = 0.0
@@ -114,6 +122,7 @@ class SupervisorProcess:
     def _handle(self, kind: str, key: str, payload: bytes, sample_kind, delete, pub_event) -> dict | None:
         if kind == "alive":
             proc = keys.last_chunk(key)
+            self._crash_bookkeeping(proc, lost=sample_kind == delete)
             if sample_kind == delete:
                 self.alive.discard(proc)
                 ev = {"t": self.last_t, "what": "process_lost", "robot": proc}
@@ -137,6 +146,9 @@ class SupervisorProcess:
                 self.counters["dropped_bad"] += 1
             else:
                 self.stats[m["id"]] = m["counters"]
+                pid = m["counters"].get("pid")
+                if isinstance(pid, int):
+                    self.stats_by_pid[(m["id"], pid)] = m["counters"]
         elif kind == "clock":
             if m["k"] > self.topology.ticks:
                 self.counters["dropped_bad"] += 1
@@ -150,6 +162,25 @@ class SupervisorProcess:
             return m
         return None
 
+    def _crash_bookkeeping(self, proc: str, lost: bool) -> None:
+        """A robot ordered to crash: its token going is the crash, coming back the restart."""
+        now = time.monotonic()
+        if lost and proc in self.ordered:
+            self.ordered.pop(proc)
+            self.crashed[proc] = now
+            self.crashes.append({"t": self.last_t, "robot": proc})
+        elif not lost and proc in self.crashed:
+            down = self.crashed.pop(proc)
+            self.restarts.append({"t": self.last_t, "robot": proc, "down_wall_s": now - down})
+
+    def _crash_orders(self, pub_event) -> None:
+        """The fault schedule's crashes are due at sim time ``at``: order them (``up`` kills)."""
+        while self.pending_crashes and self.pending_crashes[0].at <= self.last_t:
+            f = self.pending_crashes.pop(0)
+            self.ordered[f.robot] = self.last_t
+            pub_event.put(self._event_bytes(
+                "crash_order", f.robot, {"restart": bool(f.restart), "restart_after": f.restart_after}))
+
     def _loop(self, delete, pub_event) -> dict | None:
         while not self.stop.is_set():
             try:
@@ -157,6 +188,8 @@ class SupervisorProcess:
             except queue.Empty:
                 continue
             end = self._handle(kind, key, payload, sk, delete, pub_event)
+            if kind == "clock" and self.pending_crashes:
+                self._crash_orders(pub_event)
             if end is not None:
                 self.end_at = time.perf_counter()
                 return end
@@ -176,13 +209,24 @@ class SupervisorProcess:
                 continue
             self._handle(kind, key, payload, sk, delete, None)
 
+    def _link_counters(self):
+        """Every robot's incoming-link counters, summed over its process instances (a crashed
+        process counts with its last report, at most a second old)."""
+        return sum_link_counters(self.stats_by_pid)
+
     def _write_summary(self, end: dict | None) -> None:
         if not (self.run_dir / TIMESERIES).exists():
             return
         complete = bool(end and end["detail"].get("complete"))
         wall = (self.end_at - self.first_tick_at) if self.first_tick_at else None
         plant = self.stats.get("plant", {})
+        faults = fault_summary(
+            self.topology, self._link_counters(), FaultyLinks(self.topology),
+            crashes=self.crashes, restarts=self.restarts,
+            disturbances=plant.get("disturbances") or [],
+        )
         extra: dict[str, Any] = {
+            "faults": faults,
             "run_id": self.run_id,
             # every process's counters, the supervisor's own included
             "processes": {**dict(sorted(self.stats.items())), "supervisor": dict(self.counters)},
@@ -210,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     install_stop_handlers(stop)
     watch_parent(stop)
-    topo = load_topology(ns.topology, ns.overrides)
+    topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
     proc = SupervisorProcess(topo, ns.topology, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock, stop)
     return proc.run()
 

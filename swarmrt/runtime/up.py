@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -48,6 +49,7 @@ class UpOptions:
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     start_timeout: float = 30.0
     overrides: tuple[str, ...] = ()
+    faults: tuple[str, ...] = ()  # --fault strings, added to the topology's [[faults]]
 
 
 @dataclass
@@ -57,6 +59,7 @@ class Child:
     argv: list[str]
     proc: subprocess.Popen
     log: Path
+    killed_by_order: bool = False  # a `crash` fault: its death is not an error
 
 
 @dataclass
@@ -89,11 +92,14 @@ class Launcher:
         self.children: dict[str, Child] = {}
         self.pgid: int | None = None
         self.stop = threading.Event()
+        self.retired: list[Child] = []  # robot processes killed by a crash fault
+        self.orders: queue.SimpleQueue[tuple[str, str | None, dict]] = queue.SimpleQueue()
+        self._zopts: ZenohOptions | None = None
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
     # -- spawning ------------------------------------------------------------------------------
 
-    def _spawn(self, name: str, role: str, module: str, args: list[str]) -> Child:
+    def _spawn(self, name: str, role: str, module: str, args: list[str], stdin=subprocess.DEVNULL) -> Child:
         log = self.run_dir / "logs" / f"{name}.log"
         env = dict(os.environ)
         env[PARENT_ENV] = str(os.getpid())
@@ -103,7 +109,7 @@ class Launcher:
         try:
             proc = subprocess.Popen(
                 argv,
-                stdin=subprocess.DEVNULL,
+                stdin=stdin,
                 stdout=fh,
                 stderr=subprocess.STDOUT,
                 env=env,
@@ -121,6 +127,8 @@ class Launcher:
         args = [str(self.topology_path), "--run-id", self.run_id, *zopts.as_args()]
         for ov in self.opts.overrides:
             args += ["--set", ov]
+        for f in self.opts.faults:
+            args += ["--fault", f]
         return args
 
     def _wait_for_line(self, child: Child, line: str) -> None:
@@ -147,13 +155,82 @@ class Launcher:
         run_dir = ["--run-dir", str(self.run_dir)]
         self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",
                     self._common(z) + run_dir + clock)
+        self._zopts = z
         for rid in self.topology.robot_ids:
-            self._spawn(rid, "robot", "swarmrt.runtime.robot",
-                        self._common(z) + ["--robot", rid] + clock)
+            self._spawn_robot(rid)
+        self._spare_budget = self._spares_needed()
+        for rid in self._spare_budget:
+            self._spawn_spare(rid)
         self._spawn("plant", "plant", "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
                     + ["--start-timeout", str(self.opts.start_timeout)])
         return z
+
+    def _spawn_robot(self, rid: str, rejoin: bool = False) -> Child:
+        assert self._zopts is not None
+        args = self._common(self._zopts) + ["--robot", rid, "--clock", self.opts.clock]
+        return self._spawn(rid, "robot", "swarmrt.runtime.robot", args + (["--rejoin"] if rejoin else []))
+
+    def _spawn_spare(self, rid: str) -> None:
+        """A warm spare for a robot that a ``crash`` fault will restart: loaded and connected in
+        advance, it takes over within milliseconds instead of a cold start (~1 s of imports)."""
+        assert self._zopts is not None
+        n = sum(1 for c in [*self.children.values(), *self.retired] if c.name.startswith(f"{rid}~"))
+        args = self._common(self._zopts) + ["--robot", rid, "--clock", self.opts.clock, "--standby"]
+        self._spawn(f"{rid}~spare{n + 1}", "spare", "swarmrt.runtime.robot", args, stdin=subprocess.PIPE)
+
+    def _spares_needed(self) -> dict[str, int]:
+        need: dict[str, int] = {}
+        for f in self.topology.faults:
+            if f.kind == "crash" and f.restart:
+                need[f.robot] = need.get(f.robot, 0) + 1
+        return need
+
+    def _take_over(self, rid: str) -> None:
+        """Start robot ``rid`` again: a spare takes over if one is ready, else a cold start."""
+        self.retired.append(self.children[rid])
+        spare = next((c for n, c in self.children.items()
+                      if c.role == "spare" and n.startswith(f"{rid}~") and c.proc.poll() is None), None)
+        if spare is None or spare.proc.stdin is None:
+            self._spawn_robot(rid, rejoin=True)
+            return
+        del self.children[spare.name]
+        spare.proc.stdin.write(b"go\n")
+        spare.proc.stdin.flush()
+        spare.role = "robot"
+        self.children[rid] = spare
+        self._spare_budget[rid] -= 1
+        if self._spare_budget[rid] > 0:
+            self._spawn_spare(rid)
+
+    # -- crash faults (ordered by the supervisor on the bus, carried out here) -----------------
+
+    def _carry_out_orders(self, restarts: list[tuple[float, str]]) -> None:
+        while True:
+            try:
+                what, robot, detail = self.orders.get_nowait()
+            except queue.Empty:
+                break
+            child = self.children.get(robot or "")
+            if what != "crash_order" or child is None or child.role != "robot":
+                continue
+            child.killed_by_order = True
+            try:
+                child.proc.send_signal(signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            if detail.get("restart"):
+                after = float(detail.get("restart_after") or 0.0)
+                restarts.append((time.monotonic() + after, child.name))
+        due = [r for r in restarts if r[0] <= time.monotonic()]
+        for r in due:
+            restarts.remove(r)
+            old = self.children[r[1]]
+            try:
+                old.proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
+            self._take_over(r[1])
 
     # -- supervision ---------------------------------------------------------------------------
 
@@ -170,13 +247,11 @@ class Launcher:
         """Block until the supervisor exits; return an error message or None."""
         sup = self.children["supervisor"]
         plant = self.children["plant"]
-        robots = [c for c in self.children.values() if c.role == "robot"]
         error: str | None = None
+        restarts: list[tuple[float, str]] = []
         stopping_since: float | None = None
         clock_t = [0.0]
-        session = sub = None
-        if progress is not None:
-            session, sub = self._progress_session(session_opts, clock_t)
+        session, subs = self._bus_session(session_opts, clock_t)
         try:
             while True:
                 if sup.proc.poll() is not None:
@@ -187,8 +262,9 @@ class Launcher:
                         self._signal(["plant"], signal.SIGTERM)
                         stopping_since = time.monotonic()
                     else:
-                        for c in robots:
-                            if c.proc.poll() not in (None, 0):
+                        self._carry_out_orders(restarts)
+                        for c in [c for c in self.children.values() if c.role == "robot"]:
+                            if not c.killed_by_order and c.proc.poll() not in (None, 0):
                                 error = (f"robot {c.name} (pid {c.proc.pid}) "
                                          f"{describe_exit(c.proc.returncode)}; see {c.log}")
                                 break
@@ -197,7 +273,9 @@ class Launcher:
                         if error is not None:
                             self._signal(["plant"], signal.SIGTERM)
                             stopping_since = time.monotonic()
-                elif time.monotonic() - stopping_since > STOP_GRACE_S:
+                elif (time.monotonic() - stopping_since > STOP_GRACE_S
+                      or plant.proc.poll() not in (None, 0)):
+                    # a plant that died will not end the record: no grace to wait for
                     self._signal(["supervisor"], signal.SIGTERM)
                     if time.monotonic() - stopping_since > STOP_GRACE_S + 0.4:
                         break
@@ -205,13 +283,14 @@ class Launcher:
                     progress(clock_t[0], self.topology.sim.duration)
                 time.sleep(0.05)
         finally:
-            if sub is not None:
+            for sub in subs:
                 sub.undeclare()
-            if session is not None:
-                session.close()
+            session.close()
         return error
 
-    def _progress_session(self, zopts: ZenohOptions, clock_t: list[float]):
+    def _bus_session(self, zopts: ZenohOptions, clock_t: list[float]):
+        """This process's own (read-only) session: the clock for progress, the supervisor's
+        crash orders. Callbacks only record or enqueue."""
         from swarmrt import keys, messages
         from swarmrt.runtime.zconfig import open_session
 
@@ -223,11 +302,28 @@ class Launcher:
             except messages.BadMessage:
                 pass
 
-        return session, session.declare_subscriber(keys.clock(self.run_id), on_clock)
+        def on_event(sample) -> None:
+            try:
+                m = messages.decode(sample.payload.to_bytes(), "event")
+            except messages.BadMessage:
+                return
+            if m["what"] == "crash_order":
+                self.orders.put((m["what"], m["robot"], m["detail"]))
+
+        subs = [session.declare_subscriber(keys.clock(self.run_id), on_clock),
+                session.declare_subscriber(keys.event(self.run_id), on_event)]
+        return session, subs
 
     def shutdown(self) -> None:
         """Stop every child still running: SIGTERM, a grace period, then SIGKILL to the group."""
-        order = [n for n, c in self.children.items() if c.role == "robot"] + ["plant", "supervisor"]
+        for c in self.children.values():
+            if c.role == "spare" and c.proc.stdin is not None:
+                try:
+                    c.proc.stdin.close()  # an unused spare ends on end of input
+                except OSError:
+                    pass
+        order = [n for n, c in self.children.items() if c.role in ("robot", "spare")]
+        order += ["plant", "supervisor"]
         self._signal(order, signal.SIGTERM)
         deadline = time.monotonic() + 1.5
         for n in order:
@@ -250,7 +346,7 @@ class Launcher:
                 os.killpg(self.pgid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
                 pass
-        for c in self.children.values():
+        for c in [*self.children.values(), *self.retired]:
             try:
                 c.proc.wait(timeout=1.0)
             except subprocess.TimeoutExpired:
