@@ -274,6 +274,9 @@ def up(
     start_timeout: Annotated[float, typer.Option(help="Seconds the plant waits for every robot at the start")] = 30.0,
     fault: FaultOpt = None,
     report: Annotated[bool, typer.Option("--report", help="Write figures and report.md at the end")] = False,
+    monitor: Annotated[str | None, typer.Option(
+        help="Watch the swarm in Rerun: save (RUN/monitor.rrd), spawn, web, connect=URL")] = None,
+    monitor_every: Annotated[int, typer.Option(help="Monitor: log every n-th tick")] = 1,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot."""
@@ -305,7 +308,11 @@ def up(
         start_timeout=start_timeout,
         overrides=tuple(overrides),
         faults=tuple(fault or ()),
+        monitor=monitor,
+        monitor_every=monitor_every,
     )
+    if monitor is not None:
+        _monitor_mode(monitor, monitor_every)  # a bad mode is a one-line error before anything runs
     show = progress and sys.stderr.isatty()
     with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
         result = run_up(topo, topology, run_dir, opts,

@@ -481,3 +481,25 @@ def test_a_viewer_that_goes_away_does_not_hold_up_the_run(tmp_path, rerun_env):
     # the run finished and its record is complete
     assert (tmp_path / "run" / "timeseries.csv").read_bytes().count(b"\n") == topo.ticks + 2
     assert wall < 60, wall
+
+
+def test_up_monitor_save_reads_back_and_changes_nothing(tmp_path, rerun_env):
+    """`swarmrt up --monitor save`: the .rrd holds every robot, ghost and edge for every tick,
+    over the run's time range, and the lockstep trajectories equal those without a monitor."""
+    env = dict(rerun_env, RUST_LOG="error")
+    exe = [sys.executable, "-m", "swarmrt.cli"]
+    up = subprocess.run(
+        [*exe, "up", str(TRIANGLE), "--duration", "4", "--out", str(tmp_path / "up"),
+         "--monitor", "save", "--no-progress"],
+        env=env, capture_output=True, text=True, timeout=180)
+    assert up.returncode == 0, up.stderr
+    topo = load_topology(TRIANGLE, ["sim.duration=4"])
+    rrd = tmp_path / "up" / "monitor.rrd"
+    assert M.verify_recording(rrd, topo) == []
+    stats = M.read_recording(rrd)
+    for rid in topo.robot_ids:
+        assert "/" + M.robot_path(rid) in stats
+    for rid in topo.follower_ids:
+        assert "/" + M.estimate_path(rid) in stats
+    run_sim(topo, tmp_path / "sim")
+    assert (tmp_path / "up" / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()

@@ -33,6 +33,7 @@ from swarmrt.runtime.zconfig import ZenohOptions, free_port
 from swarmrt.topology import Topology
 
 STOP_GRACE_S = 2.5
+MONITOR_FLUSH_S = 10.0
 READY_TIMEOUT_S = 15.0
 
 Progress = Callable[[float, float], None]
@@ -161,6 +162,8 @@ class Launcher:
         self._spare_budget = self._spares_needed()
         for rid in self._spare_budget:
             self._spawn_spare(rid)
+        if self.opts.monitor:
+            self._start_monitor(z)
         self._spawn("plant", "plant", "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
                     + ["--start-timeout", str(self.opts.start_timeout)])
@@ -170,6 +173,33 @@ class Launcher:
         assert self._zopts is not None
         args = self._common(self._zopts) + ["--robot", rid, "--clock", self.opts.clock]
         return self._spawn(rid, "robot", "swarmrt.runtime.robot", args + (["--rejoin"] if rejoin else []))
+
+    def _start_monitor(self, z: ZenohOptions) -> None:
+        """``swarmrt monitor`` as a child, subscribed before the plant starts ticking. It only
+        listens (and drops frames when Rerun is slow), so the run is the same with or without it."""
+        args = ["monitor", "--run-id", self.run_id, "--topology", str(self.topology_path),
+                "--mode", str(self.opts.monitor), "--every", str(self.opts.monitor_every),
+                "--out", str(self.run_dir / "monitor.rrd")]
+        for e in z.connect:
+            args += ["--connect", e]
+        for ov in self.opts.overrides:
+            args += ["--set", ov]
+        for f in self.opts.faults:
+            args += ["--fault", f]
+        child = self._spawn("monitor", "monitor", "swarmrt.cli", args)
+        self._wait_for_any(child, ("recording:", "logging to", "web viewer:"))
+
+    def _wait_for_any(self, child: Child, lines: tuple[str, ...]) -> None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while time.monotonic() < deadline:
+            text = child.log.read_text(errors="replace") if child.log.exists() else ""
+            if any(line in text for line in lines):
+                return
+            if child.proc.poll() is not None:
+                raise UpError(f"{child.name} {describe_exit(child.proc.returncode)} at start; "
+                              f"see {child.log}")
+            time.sleep(0.02)
+        raise UpError(f"{child.name} not ready after {READY_TIMEOUT_S:g} s; see {child.log}")
 
     def _spawn_spare(self, rid: str) -> None:
         """A warm spare for a robot that a ``crash`` fault will restart: loaded and connected in
@@ -316,6 +346,12 @@ class Launcher:
 
     def shutdown(self) -> None:
         """Stop every child still running: SIGTERM, a grace period, then SIGKILL to the group."""
+        mon = self.children.get("monitor")
+        if mon is not None:
+            try:  # it ends by itself after the last tick; give it a moment to flush the recording
+                mon.proc.wait(timeout=0.5 if self.stop.is_set() else MONITOR_FLUSH_S)
+            except subprocess.TimeoutExpired:
+                mon.proc.send_signal(signal.SIGTERM)
         for c in self.children.values():
             if c.role == "spare" and c.proc.stdin is not None:
                 try:
@@ -323,7 +359,7 @@ class Launcher:
                 except OSError:
                     pass
         order = [n for n, c in self.children.items() if c.role in ("robot", "spare")]
-        order += ["plant", "supervisor"]
+        order += ["plant", "supervisor", "monitor"]
         self._signal(order, signal.SIGTERM)
         deadline = time.monotonic() + 1.5
         for n in order:
