@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import json
 import os
 import queue
 import sys
@@ -98,6 +99,10 @@ class SupervisorProcess:
                 session.declare_subscriber(keys.event(run), self._on("event")),
                 session.declare_subscriber(keys.clock(run), self._on("clock")),
             ]
+            topo_json = json.dumps(self.topology.model_dump(mode="json"))
+            # monitors ask for the topology as run (after --set and --fault)
+            subs.append(session.declare_queryable(
+                keys.topology(run), lambda q: q.reply(keys.topology(run), topo_json)))
             pub_control = session.declare_publisher(keys.control(run))
             pub_event = session.declare_publisher(keys.event(run))
             token = session.liveliness().declare_token(keys.alive(run, "supervisor"))
