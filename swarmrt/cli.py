@@ -272,6 +272,9 @@ def up(
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable)")] = None,
     zenoh_config: Annotated[Path | None, typer.Option(help="Zenoh JSON5 config file used as the base")] = None,
     start_timeout: Annotated[float, typer.Option(help="Seconds the plant waits for every robot at the start")] = 30.0,
+    secure: Annotated[Path | None, typer.Option(
+        help="Closed swarm: certificates of `swarmrt certs DIR` (mutual TLS + access control)",
+    )] = None,
     fault: FaultOpt = None,
     report: Annotated[bool, typer.Option("--report", help="Write figures and report.md at the end")] = False,
     monitor: Annotated[str | None, typer.Option(
@@ -300,8 +303,14 @@ def up(
             raise fail(str(exc)) from None
     if zenoh_config is not None and not zenoh_config.is_file():
         raise fail(f"--zenoh-config {zenoh_config}: file not found")
+    if secure is not None:
+        secure = _check_secure_dir(secure, topo)
+        if connect or zenoh_config is not None:
+            raise fail("--secure starts its own TLS router: drop --connect/--zenoh-config "
+                       "(for several machines, start the roles one by one, see the README)")
     run_dir = out or default_run_dir(topo)
     opts = UpOptions(
+        secure_dir=secure,
         clock=clock,
         run_id=run_id,
         zenoh=ZenohOptions(connect=tuple(connect or ()), listen=tuple(listen or ()), config_file=zenoh_config),
@@ -335,6 +344,62 @@ def up(
     console.print(f"run folder: {result.run_dir} (run id {result.run_id})", highlight=False)
     if result.error:
         raise fail(result.error, code=1)
+
+
+def _check_secure_dir(secure: Path, topo: Topology) -> Path:
+    """The absolute certificate folder, or a one-line error naming what is missing."""
+    from swarmrt.certs import CA_CERT, SERVICE_NAMES, cert_path
+
+    missing = [n for n in (*SERVICE_NAMES, *topo.robot_ids) if not cert_path(secure, n).is_file()]
+    if not (secure / CA_CERT).is_file() or missing:
+        what = (CA_CERT if not (secure / CA_CERT).is_file()
+                else "certificates of " + ", ".join(missing))
+        raise fail(f"--secure {secure}: no {what} — fix: swarmrt certs {secure} "
+                   f"--robots {','.join(topo.robot_ids)}")
+    return secure.resolve()
+
+
+@app.command()
+def certs(
+    out: Annotated[Path, typer.Argument(help="Folder to write the CA, certificates and keys to")],
+    robots: Annotated[str | None, typer.Option(
+        help="Robot ids, comma-separated: R0,R1,R2,R3")] = None,
+    topology: Annotated[Path | None, typer.Option(
+        help="Take the robots (and who hears whom, for the access control) from a scenario",
+    )] = None,
+    run_id: Annotated[str | None, typer.Option(
+        help="Access control for this run id only (default: any run)")] = None,
+    host: Annotated[list[str] | None, typer.Option(
+        help="DNS name or IP address the router is reached by (repeatable), e.g. router",
+    )] = None,
+    days: Annotated[int, typer.Option(help="Validity of the certificates [days]")] = 365,
+) -> None:
+    """A closed swarm's certificates (mutual TLS) and its access control (only robots publish on
+    their own keys): OUT/ca.pem, OUT/<name>.pem + .key per process, OUT/access_control.json5."""
+    from swarmrt.certs import check_names, write_certs
+    from swarmrt.keys import check_run_id
+    from swarmrt.runtime.acl import access_control, run_access_control, write_access_control
+    from swarmrt.runtime.zconfig import ACL_FILE
+
+    if (robots is None) == (topology is None):
+        raise fail("give either --robots R0,R1,… or --topology FILE")
+    try:
+        if run_id is not None:
+            check_run_id(run_id)
+        if topology is not None:
+            topo = load_or_exit(topology)
+            ids = topo.robot_ids
+            section = run_access_control(topo, run_id)
+        else:
+            ids = check_names([r for r in (robots or "").split(",") if r.strip()])
+            section = access_control(ids, None, run_id)
+        written = write_certs(out, ids, hosts=host or (), days=days)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    acl = write_access_control(out / ACL_FILE, section)
+    console.print(f"{written.out}: CA {written.ca.name}, certificates and keys of "
+                  f"{', '.join(written.names)}; access control {acl.name} "
+                  f"(run {run_id or 'any'})", highlight=False, markup=False)
 
 
 _PASSTHROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": []}

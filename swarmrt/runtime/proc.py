@@ -20,7 +20,7 @@ import sys
 import threading
 from pathlib import Path
 
-from swarmrt.runtime.zconfig import ZenohOptions
+from swarmrt.runtime.zconfig import DEFAULT_CONNECT_TIMEOUT_S, TlsFiles, ZenohOptions
 
 PARENT_ENV = "SWARMRT_PARENT_PID"
 PR_SET_PDEATHSIG = 1
@@ -63,18 +63,51 @@ def watch_parent(stop: threading.Event) -> None:
 
 
 def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> None:
+    """The Zenoh flags of every role (see :mod:`swarmrt.runtime.zconfig` for what they set)."""
     p.add_argument("--zmode", choices=["client", "peer", "router"], default=default_mode)
-    p.add_argument("--connect", action="append", default=[])
-    p.add_argument("--listen", action="append", default=[])
-    p.add_argument("--zenoh-config", type=Path, default=None)
+    p.add_argument("--connect", action="append", default=[], help="e.g. tcp/10.0.0.1:7447")
+    p.add_argument("--listen", action="append", default=[], help="e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config as the base")
+    p.add_argument("--connect-timeout", type=float, default=DEFAULT_CONNECT_TIMEOUT_S,
+                   help="seconds a client retries its endpoints before failing (0: at once)")
+    g = p.add_argument_group("closed swarm (mutual TLS, user/password, access control)")
+    g.add_argument("--secure", type=Path, default=None, metavar="DIR",
+                   help="certificates from `swarmrt certs DIR`: this process's by its role")
+    g.add_argument("--tls-ca", type=Path, default=None)
+    g.add_argument("--tls-cert", type=Path, default=None)
+    g.add_argument("--tls-key", type=Path, default=None)
+    g.add_argument("--user", default=None)
+    g.add_argument("--password-file", type=Path, default=None)
+    g.add_argument("--auth-dictionary", type=Path, default=None,
+                   help="router: file of user:password lines")
+    g.add_argument("--access-control", type=Path, default=None,
+                   help="router: JSON5 access_control section (default with --secure: "
+                        "DIR/access_control.json5)")
+    # whose certificate --secure picks: "swarmrt agent" → the robot id, else the role's name
+    p.set_defaults(zrole=p.prog.rsplit(" ", 1)[-1])
 
 
 def zenoh_options(ns: argparse.Namespace) -> ZenohOptions:
+    tls = None
+    given = [ns.tls_ca, ns.tls_cert, ns.tls_key]
+    if any(given):
+        if not all(given):
+            raise SystemExit("error: --tls-ca, --tls-cert and --tls-key go together")
+        tls = TlsFiles(ns.tls_ca, ns.tls_cert, ns.tls_key)
+    identity = getattr(ns, "robot", None) if ns.zrole == "agent" else ns.zrole
     return ZenohOptions(
         mode=ns.zmode,
         connect=tuple(ns.connect),
         listen=tuple(ns.listen),
         config_file=ns.zenoh_config,
+        connect_timeout_s=ns.connect_timeout,
+        tls=tls,
+        secure_dir=ns.secure,
+        identity=identity,
+        user=ns.user,
+        password_file=ns.password_file,
+        auth_dictionary=ns.auth_dictionary,
+        access_control=ns.access_control,
     )
 
 

@@ -51,6 +51,7 @@ class UpOptions:
     start_timeout: float = 30.0
     overrides: tuple[str, ...] = ()
     faults: tuple[str, ...] = ()  # --fault strings, added to the topology's [[faults]]
+    secure_dir: Path | None = None  # closed swarm: certificates of `swarmrt certs` (mTLS + ACL)
 
 
 @dataclass
@@ -145,13 +146,24 @@ class Launcher:
 
     def start(self) -> ZenohOptions:
         z = self.opts.zenoh
+        secure = self.opts.secure_dir
         if not z.connect and z.config_file is None and z.mode == "client":
             port = free_port()
-            endpoint = f"tcp/127.0.0.1:{port}"
-            router = self._spawn("router", "router", "swarmrt.runtime.router",
-                                 ["--listen", endpoint])
+            endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+            args = ["--listen", endpoint]
+            if secure is not None:
+                # mutual TLS on every link; the router admits only what this run's ACL allows
+                from swarmrt.runtime.acl import run_access_control, write_access_control
+
+                acl = write_access_control(self.run_dir / "access_control.json5",
+                                           run_access_control(self.topology, self.run_id))
+                args += ["--secure", str(secure), "--access-control", str(acl)]
+            router = self._spawn("router", "router", "swarmrt.runtime.router", args)
             self._wait_for_line(router, "router ready")
-            z = ZenohOptions(mode="client", connect=(endpoint,), lease_ms=z.lease_ms)
+            # identity "monitor" (read-only) is this process's own session (progress display);
+            # each child picks its own certificate from secure_dir by its role
+            z = ZenohOptions(mode="client", connect=(endpoint,), lease_ms=z.lease_ms,
+                             secure_dir=secure, identity="monitor" if secure else None)
         clock = ["--clock", self.opts.clock]
         run_dir = ["--run-dir", str(self.run_dir)]
         self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",

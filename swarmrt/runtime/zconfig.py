@@ -8,13 +8,36 @@ Topology of sessions started by ``swarmrt up``: one router (``swarmrt router``) 
 free loopback port; plant, supervisor, robots and monitors are clients of it. ``--mode peer``
 instead makes every process a peer that listens on loopback and connects to the given endpoints
 (gossip scouting on, so peers find each other through the first one).
+
+A client started before its router (roles composed by hand, in any order) retries connecting for
+``connect_timeout_s`` (default 10 s) before it fails.
+
+A closed swarm (see :mod:`swarmrt.certs` and :mod:`swarmrt.runtime.acl`):
+
+* **mutual TLS** — ``tls`` (:class:`TlsFiles`: CA, this process's certificate and key) sets
+  ``transport/link/tls/{root_ca_certificate, listen_certificate, listen_private_key,
+  connect_certificate, connect_private_key}`` and ``enable_mtls = true``; use ``tls/HOST:PORT``
+  endpoints. ``secure_dir`` is the shorthand: the files :func:`swarmrt.certs.write_certs`
+  wrote, this process's by ``identity`` (robot id, ``plant``, ``supervisor``, ``router``, …).
+  A process without a certificate signed by the CA cannot open a link.
+* **user/password** — ``user`` + ``password_file`` (a client's credentials,
+  ``transport/auth/usrpwd/{user, password}``), ``auth_dictionary`` (the router's file of
+  ``user:password`` lines, ``transport/auth/usrpwd/dictionary_file``).
+* **access control** — ``access_control`` is a JSON5 file holding Zenoh's ``access_control``
+  section (``default_permission = "deny"``, rules per subject by certificate common name or
+  username); :func:`swarmrt.runtime.acl.access_control` writes the one of a run. It belongs to the
+  router: every message of a client passes the router's checks. With ``secure_dir``, a router
+  uses ``<secure_dir>/access_control.json5`` when no file is given.
+
+Every listening endpoint the defaults produce is on loopback (``tcp/127.0.0.1:0``); anything else
+must be asked for with ``--listen``.
 """
 
 from __future__ import annotations
 
 import json
 import socket
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -24,6 +47,34 @@ Mode = Literal["client", "peer", "router"]
 
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 DEFAULT_LEASE_MS = 1000  # liveliness notices a stopped/partitioned peer after ~this long
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
+ACL_FILE = "access_control.json5"
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """Mutual TLS material of one process: the CA that signs every certificate of the swarm,
+    this process's certificate (PEM) and its private key (PEM, PKCS#8)."""
+
+    ca: Path
+    cert: Path
+    key: Path
+
+    @classmethod
+    def from_dir(cls, secure_dir: Path, identity: str) -> TlsFiles:
+        """The files :func:`swarmrt.certs.write_certs` wrote for process ``identity``."""
+        from swarmrt.certs import CA_CERT, cert_path, key_path
+
+        d = Path(secure_dir)
+        return cls(d / CA_CERT, cert_path(d, identity), key_path(d, identity))
+
+    def check(self) -> None:
+        """Raise FileNotFoundError naming the first missing file."""
+        for what, path in (("CA certificate", self.ca), ("certificate", self.cert),
+                           ("private key", self.key)):
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"TLS {what} {path} not found (make them with "
+                                        "`swarmrt certs DIR --robots …`)")
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -39,6 +90,9 @@ class ZenohOptions:
 
     mode: this process's Zenoh mode. connect/listen: endpoints such as ``tcp/127.0.0.1:7447``.
     config_file: a Zenoh JSON5 config used as the base. lease_ms: transport lease.
+    connect_timeout_s: how long a client retries reaching its endpoints (0: fail at once).
+    tls / secure_dir + identity / user, password_file / auth_dictionary / access_control: the
+    closed-swarm options of the module docstring.
     """
 
     mode: Mode = "client"
@@ -47,9 +101,18 @@ class ZenohOptions:
     config_file: Path | None = None
     lease_ms: int = DEFAULT_LEASE_MS
     extra: tuple[tuple[str, str], ...] = field(default=())
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S
+    tls: TlsFiles | None = None
+    secure_dir: Path | None = None
+    identity: str | None = None
+    user: str | None = None
+    password_file: Path | None = None
+    auth_dictionary: Path | None = None
+    access_control: Path | None = None
 
     def as_args(self) -> list[str]:
-        """Command-line flags that reproduce these options in a child process."""
+        """Command-line flags that reproduce these options in a child process (the identity is
+        the child's own: with ``secure_dir`` each child picks its certificate by its role)."""
         args = ["--zmode", self.mode]
         for e in self.connect:
             args += ["--connect", e]
@@ -57,10 +120,43 @@ class ZenohOptions:
             args += ["--listen", e]
         if self.config_file is not None:
             args += ["--zenoh-config", str(self.config_file)]
+        if self.connect_timeout_s != DEFAULT_CONNECT_TIMEOUT_S:
+            args += ["--connect-timeout", repr(self.connect_timeout_s)]
+        if self.secure_dir is not None:
+            args += ["--secure", str(self.secure_dir)]
+        elif self.tls is not None:
+            args += ["--tls-ca", str(self.tls.ca), "--tls-cert", str(self.tls.cert),
+                     "--tls-key", str(self.tls.key)]
+        if self.user is not None:
+            args += ["--user", self.user]
+        if self.password_file is not None:
+            args += ["--password-file", str(self.password_file)]
+        if self.auth_dictionary is not None:
+            args += ["--auth-dictionary", str(self.auth_dictionary)]
+        if self.access_control is not None:
+            args += ["--access-control", str(self.access_control)]
         return args
 
     def with_mode(self, mode: Mode) -> ZenohOptions:
-        return ZenohOptions(mode, self.connect, self.listen, self.config_file, self.lease_ms, self.extra)
+        return replace(self, mode=mode)
+
+    def tls_files(self) -> TlsFiles | None:
+        """The TLS material in force: ``tls``, else the ``identity``'s files in ``secure_dir``."""
+        if self.tls is not None:
+            return self.tls
+        if self.secure_dir is not None:
+            if not self.identity:
+                raise ValueError("secure_dir needs the identity of the process (whose certificate)")
+            return TlsFiles.from_dir(self.secure_dir, self.identity)
+        return None
+
+    def access_control_file(self) -> Path | None:
+        """The router's access-control file: ``access_control``, else the one in ``secure_dir``."""
+        if self.access_control is not None:
+            return self.access_control
+        if self.secure_dir is not None and self.mode == "router":
+            return Path(self.secure_dir) / ACL_FILE
+        return None
 
 
 def _set(conf: zenoh.Config, key: str, value: object) -> None:
@@ -81,7 +177,38 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
         _set(conf, "listen/endpoints", [LOOPBACK_ANY_PORT])
     if opts.mode == "client":
         _set(conf, "scouting/gossip/enabled", False)
+        if opts.connect_timeout_s > 0:
+            _set(conf, "connect/timeout_ms", int(opts.connect_timeout_s * 1000))
+            _set(conf, "connect/retry", {"period_init_ms": 100, "period_max_ms": 1000,
+                                         "period_increase_factor": 2})
     _set(conf, "transport/link/tx/lease", int(opts.lease_ms))
+    tls = opts.tls_files()
+    if tls is not None:
+        tls.check()
+        _set(conf, "transport/link/tls", {
+            "root_ca_certificate": str(tls.ca),
+            "listen_certificate": str(tls.cert),
+            "listen_private_key": str(tls.key),
+            "connect_certificate": str(tls.cert),
+            "connect_private_key": str(tls.key),
+            "enable_mtls": True,
+        })
+    if opts.user is not None:
+        _set(conf, "transport/auth/usrpwd/user", opts.user)
+        if opts.password_file is None:
+            raise ValueError("--user needs --password-file (never a password on a command line)")
+        _set(conf, "transport/auth/usrpwd/password",
+             Path(opts.password_file).read_text().strip())
+    if opts.auth_dictionary is not None:
+        if not Path(opts.auth_dictionary).is_file():
+            raise FileNotFoundError(f"auth dictionary {opts.auth_dictionary} not found")
+        _set(conf, "transport/auth/usrpwd/dictionary_file", str(opts.auth_dictionary))
+    acl = opts.access_control_file()
+    if acl is not None:
+        if not Path(acl).is_file():
+            raise FileNotFoundError(f"access-control file {acl} not found (write it with "
+                                    "`swarmrt certs DIR --topology FILE`)")
+        conf.insert_json5("access_control", Path(acl).read_text())
     for key, value in opts.extra:
         conf.insert_json5(key, value)
     return conf
