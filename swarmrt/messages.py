@@ -18,7 +18,6 @@ Kinds (schema 1):
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import msgpack
@@ -41,12 +40,13 @@ def _floats(value: Any, n: int, what: str) -> tuple[float, ...]:
         raise BadMessage(f"{what} must be {n} numbers")
     out = []
     for x in value:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise BadMessage(f"{what} must hold numbers")
-        fx = float(x)
-        if not math.isfinite(fx) or abs(fx) > MAX_ABS:
+        if type(x) is not float:  # msgpack floats skip the type checks (the hot path)
+            if isinstance(x, bool) or not isinstance(x, int | float):
+                raise BadMessage(f"{what} must hold numbers")
+            x = float(x)
+        if not -MAX_ABS <= x <= MAX_ABS:  # False for NaN and ±inf too
             raise BadMessage(f"{what} holds a non-finite or absurd number")
-        out.append(fx)
+        out.append(x)
     return tuple(out)
 
 
@@ -98,7 +98,10 @@ def _check_cmd(m: dict) -> dict:
     d: dict[str, float] = {}
     for key, val in diag.items():
         _str(key, "diag key")
-        (d[key],) = _floats([val], 1, f"diag[{key}]")
+        if type(val) is float and -MAX_ABS <= val <= MAX_ABS:  # the hot path, as in _floats
+            d[key] = val
+        else:
+            (d[key],) = _floats([val], 1, f"diag[{key}]")
     return {"kind": "cmd", "id": _str(m.get("id"), "id"), "k": _int(m.get("k"), "k"),
             "u": _floats(m.get("u"), 2, "u"), "diag": d}
 
