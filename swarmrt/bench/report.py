@@ -86,6 +86,13 @@ def _f(x: Any, fmt: str = ".3g", unit: str = "") -> str:
     return str(x)
 
 
+def _cpu(c: dict[str, float] | None) -> str:
+    if not c:
+        return "–"
+    parts = ", ".join(_f(c.get(k), ".2f") for k in ("robot", "plant", "router", "supervisor"))
+    return f"{_f(c.get('total'), '.2f')} ({parts})"
+
+
 def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     """The results as (title, header, rows) tables, shared by the console and Markdown."""
     out: list[tuple[str, list[str], list[list[str]]]] = []
@@ -97,10 +104,12 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
                      _f(r.get("ratio", {}).get(k), ".3f"), _f(lo.get("tick_ms"), ".3f"),
                      _f(ip.get("tick_ms"), ".3f"), _f(lo.get("startup_s"), ".1f"),
                      _f(lo.get("rss_mb_median"), ".1f"), _f(lo.get("rss_mb_max"), ".1f"),
+                     _cpu(lo.get("cpu_ms_per_tick")),
                      f"{_f(lo.get('duration_s'), 'g')} s × {lo.get('repeats', '–')}"])
     out.append(("Lockstep (swarmrt up) vs in-process simulator",
                 ["N", "lockstep RTF", "in-process RTF", "ratio", "lockstep ms/tick",
                  "in-process ms/tick", "start-up s", "robot RSS MB (median)", "robot RSS MB (max)",
+                 "lockstep CPU ms/tick: total (robots, plant, router, supervisor)",
                  "sim time × runs"], rows))
     rt = r.get("realtime", {})
     rows = [[k, _f(None if e["deadline_miss_rate"] is None else 100 * e["deadline_miss_rate"],

@@ -10,6 +10,11 @@ duration and would hide the per-tick cost in short runs.
 Peak RSS: a sampler thread reads ``VmHWM`` (the kernel's high-water mark of resident memory) from
 ``/proc/<pid>/status`` of every descendant process every ``RSS_EVERY_S`` seconds; the last sample
 before a process exits is its peak up to ≤ ``RSS_EVERY_S`` before the end.
+
+CPU per tick: the same thread reads each process's user + system CPU time; the figure is the CPU
+used between the first tick (a snapshot taken then) and the last sample, divided by the ticks, per
+role (robot: summed over every robot process). Against the wall time per tick it says whether a run
+is CPU-bound (CPU per tick ≈ cores × wall per tick) or waits on messages.
 """
 
 from __future__ import annotations
@@ -51,12 +56,15 @@ def _role(cmdline: list[str]) -> str | None:
 
 
 class PeakMemory:
-    """Samples the peak RSS of this process's descendants by role (robot, plant, …) in a thread."""
+    """Samples peak RSS and CPU time of this process's descendants by role in a thread."""
 
     def __init__(self, every_s: float = RSS_EVERY_S):
         self.every_s = every_s
         self.peaks: dict[int, tuple[str, float]] = {}
-        self._roles: dict[int, str | None] = {}
+        self.cpu_last: dict[int, float] = {}
+        self.cpu_mark: dict[int, float] | None = None
+        self._procs: dict[int, tuple[psutil.Process, str | None]] = {}
+        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="bench-rss", daemon=True)
 
@@ -68,32 +76,58 @@ class PeakMemory:
         self._stop.set()
         self._thread.join(timeout=2.0)
 
-    def _sample(self) -> None:
+    def _sample(self) -> dict[int, float]:
+        """Sample every descendant once; return its CPU seconds so far by pid."""
+        cpu: dict[int, float] = {}
         try:
             children = psutil.Process().children(recursive=True)
         except psutil.Error:
-            return
+            return cpu
         for child in children:
             pid = child.pid
-            if pid not in self._roles:
+            if pid not in self._procs:
                 try:
-                    self._roles[pid] = _role(child.cmdline())
+                    self._procs[pid] = (child, _role(child.cmdline()))
                 except psutil.Error:
                     continue
-            role = self._roles[pid]
+            proc, role = self._procs[pid]
             if role is None:
                 continue
             mb = read_vm_hwm_mb(pid)
             if mb is not None and mb > self.peaks.get(pid, (role, 0.0))[1]:
                 self.peaks[pid] = (role, mb)
+            try:
+                t = proc.cpu_times()
+                cpu[pid] = t.user + t.system
+            except psutil.Error:
+                continue
+        self.cpu_last.update(cpu)
+        return cpu
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self._sample()
+            with self._lock:
+                self._sample()
             self._stop.wait(self.every_s)
+
+    def mark(self) -> None:
+        """Snapshot CPU times now (at the first tick): :meth:`cpu_s` counts from here."""
+        with self._lock:
+            self.cpu_mark = self._sample()
 
     def by_role(self, role: str) -> list[float]:
         return sorted(mb for r, mb in self.peaks.values() if r == role)
+
+    def cpu_s(self) -> dict[str, float]:
+        """CPU seconds per role from :meth:`mark` to the last sample (processes seen at mark)."""
+        out: dict[str, float] = {}
+        if self.cpu_mark is None:
+            return out
+        for pid, t0 in self.cpu_mark.items():
+            role = self._procs[pid][1]
+            if role is not None and pid in self.cpu_last:
+                out[role] = out.get(role, 0.0) + self.cpu_last[pid] - t0
+        return out
 
 
 @dataclass
@@ -104,6 +138,7 @@ class UpRun:
     startup_s: float | None
     total_s: float
     rss_mb: dict[str, list[float]] = field(default_factory=dict)
+    cpu_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def rtf(self) -> float:
@@ -116,11 +151,14 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
     marks: dict[str, float] = {}
     t0 = time.perf_counter()
 
+    mem = PeakMemory()
+
     def progress(t: float, total: float) -> None:
         if t > 0 and "first" not in marks:
             marks["first"] = time.perf_counter() - t0
+            mem.mark()
 
-    with PeakMemory() as mem:
+    with mem:
         result = run_up(topo, path, run_dir, UpOptions(clock=clock), progress=progress)
     total = time.perf_counter() - t0
     if result.error is not None or result.summary is None:
@@ -128,7 +166,7 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
     if not result.summary.get("real_time_factor"):
         raise RuntimeError(f"swarmrt up {path.name} ({clock}): summary has no real_time_factor")
     rss = {role: mem.by_role(role) for role in ("robot", "plant", "supervisor", "router")}
-    return UpRun(result.summary, marks.get("first"), total, rss)
+    return UpRun(result.summary, marks.get("first"), total, rss, mem.cpu_s())
 
 
 def run_sim_timed(path: Path, run_dir: Path) -> dict[str, Any]:
@@ -161,8 +199,18 @@ def lockstep_entry(runs: list[UpRun]) -> dict[str, Any]:
         "rss_mb_max": max(robots) if robots else None,
         "rss_mb_median": median(robots) if robots else None,
         "plant_rss_mb": max(plant) if plant else None,
+        "cpu_ms_per_tick": cpu_per_tick(runs[-1]),
         "repeats": len(runs),
     }
+
+
+def cpu_per_tick(run: UpRun) -> dict[str, float]:
+    """CPU milliseconds per tick by role (robot: all robots together) and in total."""
+    ticks = max(1, int(run.summary["ticks"]))
+    out = {role: 1e3 * s / ticks for role, s in sorted(run.cpu_s.items())}
+    if out:
+        out["total"] = sum(out.values())
+    return out
 
 
 def inprocess_entry(summaries: list[dict[str, Any]]) -> dict[str, Any]:
@@ -197,4 +245,5 @@ def realtime_entry(run: UpRun) -> dict[str, Any]:
         "duration_s": float(run.summary["duration_s"]),
         "ticks": int(run.summary["ticks"]),
         "rss_mb_max": max(robots) if robots else None,
+        "cpu_ms_per_tick": cpu_per_tick(run),
     }
