@@ -143,9 +143,12 @@ def sim(
 
     topo = load_or_exit(topology, set_, duration, fault)
     warn_faults(topo)
-    crash = [f for f in topo.faults if f.kind == "crash"]
+    from swarmrt.faults import PROCESS_KINDS
+
+    crash = [f for f in topo.faults if f.kind in PROCESS_KINDS]
     if crash:
-        raise fail("crash faults stop and restart robot processes; run them with `swarmrt up`")
+        raise fail(f"{crash[0].kind} faults stop and restart robot processes; "
+                   "run them with `swarmrt up`")
     mode = _monitor_mode(monitor, monitor_every)
     run_dir = out or default_run_dir(topo)
     started = time.perf_counter()

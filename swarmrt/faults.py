@@ -23,6 +23,13 @@ Kinds (times in simulation seconds; a message belongs to the time it was *publis
                   inline list of edges.
 ``crash``         ``robot``, ``at``, ``restart``, ``restart_after`` [s]: kill the robot's process
                   (applied by ``swarmrt up``; parsed and validated here).
+``chaos``         ``rate`` (crashes per minute of simulation time: a number or ``"N/min"``,
+                  ``"N/s"``, ``"N/h"``) or ``every`` [s] (the mean interval), ``mode`` =
+                  ``"poisson"`` (default; exponential intervals) or ``"periodic"`` (every
+                  interval, each time ± uniform ``jitter`` s), ``robots`` (``"*"`` = every
+                  follower, or a list), ``leader`` (true: the leader may be a victim too),
+                  ``start``, ``end``, ``restart`` (default true), ``restart_after`` [s]: random
+                  crashes, expanded from the seed into ``crash`` faults (:mod:`swarmrt.chaos`).
 ``impulse``       ``robot``, ``at`` (a time or a list), ``dx``, ``dy`` [m], ``dtheta`` [rad]:
                   the plant moves the robot instantly.
 ``lateral``       ``robots`` (``"*"`` = every follower, an id, or a list), ``at`` (a time or a
@@ -282,6 +289,55 @@ class CrashFault(_Fault):
     restart_after: NonNeg = 0.0
 
 
+def _norm_rate(v: Any) -> Any:
+    """Crashes per minute: a number, or ``"N/min"``, ``"N/s"``, ``"N/h"`` (e.g. ``rate=1/min``)."""
+    if isinstance(v, str):
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*/\s*(s|min|h)\s*", v)
+        if not m:
+            raise ValueError(f'rate {v!r} is not a number (per minute) or "N/min", "N/s", "N/h"')
+        return float(m.group(1)) * {"s": 60.0, "min": 1.0, "h": 1.0 / 60.0}[m.group(2)]
+    return v
+
+
+class ChaosFault(_Window):
+    """Random crashes of robot processes in [start, end), seeded (see :mod:`swarmrt.chaos`).
+
+    ``rate`` crashes per minute of simulation time, or ``every`` seconds on average (give one).
+    ``mode = "poisson"``: exponential intervals of mean 60 / rate s; ``"periodic"``: a crash at
+    start + i·interval (i = 1, 2, …), each moved by a uniform ±``jitter`` s (jitter ≤ interval/2,
+    so the order is kept). Victims are drawn uniformly from ``robots`` (``"*"`` = every
+    follower, plus the leader when ``leader = true``); with ``restart = false`` each robot dies
+    at most once. ``restart_after``: seconds of wall time before the robot is started again.
+    """
+
+    kind: Literal["chaos"]
+    rate: Annotated[float, Strict(), Field(gt=0.0), BeforeValidator(_norm_rate)] | None = None
+    every: Annotated[float, Strict(), Field(gt=0.0)] | None = None
+    mode: Literal["poisson", "periodic"] = "poisson"
+    jitter: NonNeg = 0.0
+    robots: Robots = "*"
+    leader: Flag = False
+    restart: Flag = True
+    restart_after: NonNeg = 0.0
+
+    @model_validator(mode="after")
+    def _interval(self) -> ChaosFault:
+        if (self.rate is None) == (self.every is None):
+            raise ValueError("give exactly one of rate (crashes per minute, e.g. rate=1/min) "
+                             "or every (the mean interval in s)")
+        if self.jitter and self.mode != "periodic":
+            raise ValueError("jitter belongs to mode periodic (poisson intervals are random)")
+        if self.jitter > self.interval / 2:
+            raise ValueError(f"jitter ({self.jitter:g} s) must be at most half the interval "
+                             f"({self.interval:g} s)")
+        return self
+
+    @property
+    def interval(self) -> float:
+        """The mean time between crashes [s of simulation time]."""
+        return self.every if self.every is not None else 60.0 / (self.rate or 1.0)
+
+
 class ImpulseFault(_Fault):
     """Displace ``robot`` by (dx, dy) [m, world frame] and dθ [rad] at each time in ``at``."""
 
@@ -315,7 +371,7 @@ class LateralFault(_Fault):
 
 FaultSpec = Annotated[
     DelayFault | LossFault | LinkDownFault | LinkUpFault | TopologyFault | CrashFault
-    | ImpulseFault | LateralFault,
+    | ChaosFault | ImpulseFault | LateralFault,
     Field(discriminator="kind"),
 ]
 
@@ -326,12 +382,13 @@ KINDS: dict[str, type[_Fault]] = {
     "link_up": LinkUpFault,
     "topology": TopologyFault,
     "crash": CrashFault,
+    "chaos": ChaosFault,
     "impulse": ImpulseFault,
     "lateral": LateralFault,
 }
 NETWORK_KINDS = ("delay", "loss", "link_down", "link_up", "topology")
 PLANT_KINDS = ("impulse", "lateral")
-PROCESS_KINDS = ("crash",)
+PROCESS_KINDS = ("crash", "chaos")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -688,13 +745,19 @@ def check_faults(topology: Topology) -> None:
         robots: Iterable[str] = ()
         if isinstance(f, CrashFault | ImpulseFault):
             robots = (f.robot,)
-        elif isinstance(f, LateralFault) and f.robots != "*":
+        elif isinstance(f, LateralFault | ChaosFault) and f.robots != "*":
             robots = f.robots
         for r in robots:
             if r not in idset:
                 raise FaultError(where, f"unknown robot {r!r}",
                                  _did_you_mean(r, ids) or f"known robots: {', '.join(ids)}",
                                  index=n)
+        if isinstance(f, ChaosFault):
+            if f.robots != "*" and leader in f.robots and not f.leader:
+                raise FaultError(where, f"{leader} is the leader; chaos spares it unless told",
+                                 f"add leader=true to crash it, or leave {leader} out", index=n)
+            if f.robots == "*" and len(ids) == 1 and not f.leader:
+                raise FaultError(where, "no follower to crash", "add leader=true", index=n)
 
 
 def _check_edge_list(edges: Sequence[str], where: str, ids: Sequence[str], leader: str) -> None:

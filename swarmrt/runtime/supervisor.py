@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt import keys, messages
+from swarmrt.chaos import crash_schedule
 from swarmrt.linkfault import FaultyLinks, fault_summary, sum_link_counters
 from swarmrt.messages import BadMessage
 from swarmrt.recorder import TIMESERIES
@@ -74,8 +75,9 @@ class SupervisorProcess:
         self.ordered: dict[str, float] = {}  # robot → sim time its crash was ordered
         self.crashed: dict[str, float] = {}  # robot → wall (monotonic) time its token went
         self.restarts: list[dict[str, Any]] = []
-        self.pending_crashes = sorted(
-            (f for f in topology.faults if f.kind == "crash"), key=lambda f: f.at)
+        # crash faults and the expanded chaos faults (swarmrt.chaos), in time order
+        self.pending_crashes = crash_schedule(topology)
+        self.down_for_good: set[str] = set()  # crashed without restart
         self.last_k = -1
         self.first_tick_at: float | None = None
         self.last_t = 0.0
@@ -180,8 +182,16 @@ class SupervisorProcess:
 
     def _crash_orders(self, pub_event) -> None:
         """The fault schedule's crashes are due at sim time ``at``: order them (``up`` kills)."""
-        while self.pending_crashes and self.pending_crashes[0].at <= self.last_t:
-            f = self.pending_crashes.pop(0)
+        due = [f for f in self.pending_crashes if f.at <= self.last_t]
+        for f in due:
+            if f.robot in self.down_for_good:  # crashed before without restart: nothing to kill
+                self.pending_crashes.remove(f)
+                continue
+            if f.robot in self.ordered or f.robot in self.crashed:
+                continue  # still down from its last crash: this one waits until it is back
+            self.pending_crashes.remove(f)
+            if not f.restart:
+                self.down_for_good.add(f.robot)
             self.ordered[f.robot] = self.last_t
             pub_event.put(self._event_bytes(
                 "crash_order", f.robot, {"restart": bool(f.restart), "restart_after": f.restart_after}))

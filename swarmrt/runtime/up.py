@@ -222,15 +222,26 @@ class Launcher:
         self._spawn(f"{rid}~spare{n + 1}", "spare", "swarmrt.runtime.robot", args, stdin=subprocess.PIPE)
 
     def _spares_needed(self) -> dict[str, int]:
+        """Robot → how many times it will be restarted (``crash`` faults and expanded ``chaos``
+        faults): its spare budget. One spare per robot is ready at a time; each takeover starts
+        the next while the budget lasts."""
+        from swarmrt.chaos import crash_schedule
+
         need: dict[str, int] = {}
-        for f in self.topology.faults:
-            if f.kind == "crash" and f.restart:
+        for f in crash_schedule(self.topology):
+            if f.restart:
                 need[f.robot] = need.get(f.robot, 0) + 1
         return need
 
     def _take_over(self, rid: str) -> None:
         """Start robot ``rid`` again: a spare takes over if one is ready, else a cold start."""
-        self.retired.append(self.children[rid])
+        old = self.children[rid]
+        self.retired.append(old)
+        if old.proc.stdin is not None:  # a spare's pipe: no fd left open per restart
+            try:
+                old.proc.stdin.close()
+            except OSError:
+                pass
         spare = next((c for n, c in self.children.items()
                       if c.role == "spare" and n.startswith(f"{rid}~") and c.proc.poll() is None), None)
         if spare is None or spare.proc.stdin is None:
@@ -254,7 +265,8 @@ class Launcher:
             except queue.Empty:
                 break
             child = self.children.get(robot or "")
-            if what != "crash_order" or child is None or child.role != "robot":
+            if (what != "crash_order" or child is None or child.role != "robot"
+                    or child.killed_by_order):  # already killed, not yet restarted
                 continue
             child.killed_by_order = True
             try:
@@ -263,7 +275,8 @@ class Launcher:
                 pass
             if detail.get("restart"):
                 after = float(detail.get("restart_after") or 0.0)
-                restarts.append((time.monotonic() + after, child.name))
+                # the robot id, not child.name: a spare that took over keeps its own name
+                restarts.append((time.monotonic() + after, str(robot)))
         due = [r for r in restarts if r[0] <= time.monotonic()]
         for r in due:
             restarts.remove(r)
