@@ -19,7 +19,6 @@ tick (the first one counts), or a tick the plant has not published yet (real tim
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import queue
 import sys
@@ -33,19 +32,12 @@ from swarmrt.agent import Output
 from swarmrt.messages import BadMessage
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
+from swarmrt.runtime.histogram import Histogram
 from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
 from swarmrt.runtime.zconfig import ZenohOptions, open_session
 from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
-
-
-def _percentiles(values: list[float]) -> dict[str, float | None]:
-    if not values:
-        return {"p50": None, "p99": None, "max": None}
-    v = sorted(values)
-    n = len(v)
-    return {"p50": v[n // 2], "p99": v[min(n - 1, math.ceil(0.99 * n) - 1)], "max": v[-1]}
 
 
 class PlantProcess:
@@ -80,8 +72,9 @@ class PlantProcess:
             "deadline_misses": 0,
             "deadline_misses_by_robot": dict.fromkeys(self.ids, 0),
         }
-        self.tick_jitter_ms: list[float] = []
-        self.cmd_latency_ms: list[float] = []
+        # bounded memory and constant cost over hours of real time (see runtime/histogram.py)
+        self.tick_jitter_ms = Histogram()
+        self.cmd_latency_ms = Histogram()
 
     def _on_cmd(self, sample) -> None:
         self.q.put(("cmd", (str(sample.key_expr), sample.payload.to_bytes(), time.perf_counter())))
@@ -324,8 +317,8 @@ class PlantProcess:
         if self.clock == "realtime":
             n = max(1, self.counters["ticks"] * max(1, len(self.ids)))
             counters["deadline_miss_rate"] = self.counters["deadline_misses"] / n
-            counters["tick_jitter_ms"] = _percentiles(self.tick_jitter_ms)
-            counters["cmd_latency_ms"] = _percentiles(self.cmd_latency_ms)
+            counters["tick_jitter_ms"] = self.tick_jitter_ms.percentiles()
+            counters["cmd_latency_ms"] = self.cmd_latency_ms.percentiles()
         try:
             self._pub_stats.put(
                 messages.encode({"v": messages.SCHEMA_VERSION, "kind": "stats", "id": "plant",
