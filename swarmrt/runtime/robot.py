@@ -131,6 +131,7 @@ class RobotProcess:
                 print("standby ready", flush=True)
                 if not sys.stdin.readline() or self.stop.is_set():
                     return 0
+                print("taking over", flush=True)  # the log tells a spare from a robot
                 self._born = time.monotonic()
             run, rid = self.run_id, self.id
             subs = []
