@@ -254,7 +254,7 @@ class PlantProcess:
                 self._drain_realtime(due - now, latest, arrived_k, sent_at, k - 1)
             self._drain_realtime(0.0, latest, arrived_k, sent_at, k - 1)
             if k > 0:
-                self.tick_jitter_ms.append((time.perf_counter() - due) * 1e3)
+                self.tick_jitter_ms.add((time.perf_counter() - due) * 1e3)
                 for rid in self.expected:
                     if arrived_k.get(rid, -1) < k - 1:
                         misses[rid] += 1
@@ -303,7 +303,7 @@ class PlantProcess:
                         arrived_k[rid] = m["k"]
                         self.expected.add(rid)
                         latest[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
-                        self.cmd_latency_ms.append((arrived_at - sent_at) * 1e3)
+                        self.cmd_latency_ms.add((arrived_at - sent_at) * 1e3)
                     else:
                         self.counters["dropped_stale"] += 1
             try:
