@@ -8,8 +8,9 @@ code is the same single-threaded code that runs in the in-process simulator.
 
 Lockstep: on ``pose(k)`` the robot waits until every expected in-neighbour's message of tick
 k−1 has arrived, then steps. A neighbour whose liveliness token disappears is no longer
-expected (and what it said is forgotten) until it speaks again. Real time: the robot steps as
-soon as ``pose(k)`` arrives, with the latest messages delivered.
+expected (and what it said is forgotten) until it speaks again; a restarted robot (``--rejoin``,
+``--standby``) expects only the neighbours it has heard since it joined. Real time: the robot
+steps as soon as ``pose(k)`` arrives, with the latest messages delivered.
 
 Hostile input (counted, never fatal). ``dropped_bad``: not a valid message of the expected kind,
 a valid message whose ``id`` is not the robot its key names (R1's estimate on R2's key, R3's pose
@@ -76,7 +77,9 @@ class RobotProcess:
         links = FaultyLinks(topology)
         nbrs = links.in_neighbours()[robot_id]
         self.node = RobotNode(make_agent(spec, topology), robot_id, nbrs, link_filter or links)
-        self.expected: dict[str, bool] = dict.fromkeys(nbrs, True)
+        # a restarted robot waits only for in-neighbours it has heard since it joined: one that
+        # died before it subscribed (no liveliness event will come) would block it for good
+        self.expected: dict[str, bool] = dict.fromkeys(nbrs, not rejoin)
         self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.counters: dict[str, Any] = {
             "pid": os.getpid(),

@@ -35,6 +35,7 @@ from swarmrt.topology import Topology
 STOP_GRACE_S = 2.5
 MONITOR_FLUSH_S = 10.0
 READY_TIMEOUT_S = 15.0
+TOKEN_GONE_WAIT_S = 2.0  # a killed robot's liveliness token must be gone before its spare starts
 
 Progress = Callable[[float, float], None]
 
@@ -96,6 +97,8 @@ class Launcher:
         self.stop = threading.Event()
         self.retired: list[Child] = []  # robot processes killed by a crash fault
         self.orders: queue.SimpleQueue[tuple[str, str | None, dict]] = queue.SimpleQueue()
+        # robot → set when its liveliness token is reported gone (see _carry_out_orders)
+        self.token_gone = {rid: threading.Event() for rid in topology.robot_ids}
         self._zopts: ZenohOptions | None = None
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
@@ -269,6 +272,7 @@ class Launcher:
                     or child.killed_by_order):  # already killed, not yet restarted
                 continue
             child.killed_by_order = True
+            self.token_gone[str(robot)].clear()
             try:
                 child.proc.send_signal(signal.SIGKILL)
             except ProcessLookupError:
@@ -285,6 +289,10 @@ class Launcher:
                 old.proc.wait(timeout=1.0)
             except subprocess.TimeoutExpired:
                 pass
+            # the old token must be gone (on the router) before the spare declares the same
+            # key: else no one is told of the crash — the plant waits in lockstep for a command
+            # the spare, which missed that tick's pose, never sends
+            self.token_gone[r[1]].wait(TOKEN_GONE_WAIT_S)
             self._take_over(r[1])
 
     # -- supervision ---------------------------------------------------------------------------
@@ -345,7 +353,10 @@ class Launcher:
 
     def _bus_session(self, zopts: ZenohOptions, clock_t: list[float]):
         """This process's own (read-only) session: the clock for progress, the supervisor's
-        crash orders. Callbacks only record or enqueue."""
+        crash orders, the robots' liveliness (a killed robot's token gone). Callbacks only
+        record or enqueue."""
+        import zenoh
+
         from swarmrt import keys, messages
         from swarmrt.runtime.zconfig import open_session
 
@@ -365,8 +376,14 @@ class Launcher:
             if m["what"] == "crash_order":
                 self.orders.put((m["what"], m["robot"], m["detail"]))
 
+        def on_alive(sample) -> None:
+            gone = self.token_gone.get(keys.last_chunk(str(sample.key_expr)))
+            if gone is not None and sample.kind == zenoh.SampleKind.DELETE:
+                gone.set()
+
         subs = [session.declare_subscriber(keys.clock(self.run_id), on_clock),
-                session.declare_subscriber(keys.event(self.run_id), on_event)]
+                session.declare_subscriber(keys.event(self.run_id), on_event),
+                session.liveliness().declare_subscriber(keys.all_alive(self.run_id), on_alive)]
         return session, subs
 
     def shutdown(self) -> None:
