@@ -27,10 +27,28 @@ PR_SET_PDEATHSIG = 1
 
 
 def install_stop_handlers(stop: threading.Event) -> None:
-    """SIGTERM and SIGINT set ``stop`` instead of killing the interpreter mid-cleanup."""
+    """SIGTERM and SIGINT set ``stop`` instead of killing the interpreter mid-cleanup.
+
+    The handler takes no lock: it writes a byte to a pipe and a relay thread sets ``stop``.
+    Calling ``stop.set()`` in the handler itself deadlocks when a second signal arrives while
+    the first handler (or the main thread) holds the Event's lock — which happens when
+    ``swarmrt up`` is SIGKILLed: the parent-death signal and the watchdog's SIGTERM come
+    microseconds apart, and robots were left running forever (issue 8, tests/test_crash.py).
+    """
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+
+    def relay() -> None:
+        os.read(r, 1)
+        stop.set()
+
+    threading.Thread(target=relay, name="stop-relay", daemon=True).start()
 
     def handler(signum, frame):  # noqa: ARG001
-        stop.set()
+        try:
+            os.write(w, b"s")
+        except OSError:  # the pipe is full: a stop is already on its way
+            pass
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
