@@ -52,6 +52,8 @@ class UpOptions:
     start_timeout: float = 30.0
     overrides: tuple[str, ...] = ()
     faults: tuple[str, ...] = ()  # --fault strings, added to the topology's [[faults]]
+    monitor: str | None = None  # a Rerun monitor: save | spawn | web | connect=URL
+    monitor_every: int = 1
     secure_dir: Path | None = None  # closed swarm: certificates of `swarmrt certs` (mTLS + ACL)
 
 
