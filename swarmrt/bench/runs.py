@@ -33,6 +33,7 @@ from swarmrt.sim import run_sim
 from swarmrt.topology import load_topology
 
 RSS_EVERY_S = 0.25
+WATCH_EVERY_S = 0.02
 
 
 def read_vm_hwm_mb(pid: int) -> float | None:
@@ -58,8 +59,10 @@ def _role(cmdline: list[str]) -> str | None:
 class PeakMemory:
     """Samples peak RSS and CPU time of this process's descendants by role in a thread."""
 
-    def __init__(self, every_s: float = RSS_EVERY_S):
+    def __init__(self, every_s: float = RSS_EVERY_S, watch: Path | None = None):
         self.every_s = every_s
+        self.watch = watch  # when this file appears, mark() (the plant's time series: tick 0)
+        self.started_at: float | None = None
         self.peaks: dict[int, tuple[str, float]] = {}
         self.cpu_last: dict[int, float] = {}
         self.cpu_mark: dict[int, float] | None = None
@@ -105,10 +108,17 @@ class PeakMemory:
         return cpu
 
     def _run(self) -> None:
+        next_sample = 0.0
         while not self._stop.is_set():
-            with self._lock:
-                self._sample()
-            self._stop.wait(self.every_s)
+            if self.watch is not None and self.cpu_mark is None and self.watch.exists():
+                self.started_at = time.perf_counter()
+                self.mark()
+            now = time.monotonic()
+            if now >= next_sample:
+                with self._lock:
+                    self._sample()
+                next_sample = now + self.every_s
+            self._stop.wait(WATCH_EVERY_S)
 
     def mark(self) -> None:
         """Snapshot CPU times now (at the first tick): :meth:`cpu_s` counts from here."""
@@ -146,27 +156,26 @@ class UpRun:
 
 
 def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
-    """``swarmrt up`` of the scenario file ``path`` (its own duration), with peak RSS sampled."""
+    """``swarmrt up`` of the scenario file ``path`` (its own duration), with peak RSS sampled.
+
+    No progress subscriber is opened (it would receive every clock message and load the machine):
+    the start of the tick loop is taken as the moment the plant creates ``timeseries.csv`` (after
+    every robot is up, right before tick 0), polled every ``WATCH_EVERY_S`` seconds.
+    """
+    from swarmrt.recorder import TIMESERIES
+
     topo = load_topology(path)
-    marks: dict[str, float] = {}
     t0 = time.perf_counter()
-
-    mem = PeakMemory()
-
-    def progress(t: float, total: float) -> None:
-        if t > 0 and "first" not in marks:
-            marks["first"] = time.perf_counter() - t0
-            mem.mark()
-
-    with mem:
-        result = run_up(topo, path, run_dir, UpOptions(clock=clock), progress=progress)
+    with PeakMemory(watch=Path(run_dir) / TIMESERIES) as mem:
+        result = run_up(topo, path, run_dir, UpOptions(clock=clock))
     total = time.perf_counter() - t0
     if result.error is not None or result.summary is None:
         raise RuntimeError(f"swarmrt up {path.name} ({clock}) failed: {result.error}")
     if not result.summary.get("real_time_factor"):
         raise RuntimeError(f"swarmrt up {path.name} ({clock}): summary has no real_time_factor")
     rss = {role: mem.by_role(role) for role in ("robot", "plant", "supervisor", "router")}
-    return UpRun(result.summary, marks.get("first"), total, rss, mem.cpu_s())
+    startup = None if mem.started_at is None else mem.started_at - t0
+    return UpRun(result.summary, startup, total, rss, mem.cpu_s())
 
 
 def run_sim_timed(path: Path, run_dir: Path) -> dict[str, Any]:
