@@ -39,6 +39,7 @@ from swarmrt.agent import make_agent
 from swarmrt.linkfault import FaultyLinks, counters_to_wire
 from swarmrt.messages import BadMessage
 from swarmrt.node import LinkFilter, RobotNode
+from swarmrt.runtime.histogram import Histogram
 from swarmrt.runtime.proc import (
     add_common_args,
     install_stop_handlers,
@@ -93,6 +94,11 @@ class RobotProcess:
         self._last_k = -1
         self._pose_k: int | None = None  # newest pose tick accepted
         self._est_k: dict[str, int] = {}  # per in-neighbour: newest estimate tick accepted
+        # wall-clock one-way latency per in-link [ms]: arrival time − the publisher's Zenoh
+        # timestamp (HLC, wall clock; zconfig turns timestamping on). Meaningful on one machine
+        # (network namespaces) or clock-synchronised hosts; a measurement only, never used
+        # by the control. Reported in stats links[...]["wall_latency_ms"].
+        self._wall_lat: dict[str, tuple[Histogram, list[float]]] = {}
         self._started = False
         self.rejoin = rejoin  # restarted mid-run: initialise from what the neighbours say
         self._heard: dict[str, tuple[float, ...]] = {}
@@ -112,7 +118,9 @@ class RobotProcess:
         self.q.put(("pose", sample.payload.to_bytes()))
 
     def _on_estimate(self, sample) -> None:
-        self.q.put(("est", (str(sample.key_expr), sample.payload.to_bytes())))
+        ts = sample.timestamp
+        lat = None if ts is None else (time.time() - ts.get_time().timestamp()) * 1e3
+        self.q.put(("est", (str(sample.key_expr), sample.payload.to_bytes(), lat)))
 
     def _on_alive(self, sample) -> None:
         self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
@@ -204,7 +212,7 @@ class RobotProcess:
         self._pose_k = k
         self._pending_pose = (k, m["t"], m["pose"])
 
-    def _handle_estimate(self, key: str, payload: bytes) -> None:
+    def _handle_estimate(self, key: str, payload: bytes, latency_ms: float | None = None) -> None:
         try:
             m = messages.decode(payload, "estimate")
         except BadMessage:
@@ -219,6 +227,10 @@ class RobotProcess:
             self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
             return
         self.counters["received"] += 1
+        if latency_ms is not None:
+            h, total = self._wall_lat.setdefault(src, (Histogram(0.05, 2000.0), [0.0]))
+            h.add(latency_ms)
+            total[0] += latency_ms
         self._heard[src] = m["z"]
         if self.node.receive(src, k, m["z"]):
             self._est_k[src] = k
@@ -275,6 +287,10 @@ class RobotProcess:
 
     def _publish_stats(self, final: bool) -> None:
         links = {f"{src}->{self.id}": counters_to_wire(c) for src, c in self.node.links.items()}
+        for src, (h, total) in self._wall_lat.items():
+            if f"{src}->{self.id}" in links:
+                links[f"{src}->{self.id}"]["wall_latency_ms"] = dict(
+                    h.percentiles(), mean=total[0] / h.n, n=h.n)
         counters = dict(self.counters, links=links, final=final)
         try:
             self._pub_stats.put(

@@ -182,6 +182,9 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
             _set(conf, "connect/retry", {"period_init_ms": 100, "period_max_ms": 1000,
                                          "period_increase_factor": 2})
     _set(conf, "transport/link/tx/lease", int(opts.lease_ms))
+    # every sample carries its publisher's HLC timestamp (wall clock): receivers measure one-way
+    # latency per link (robot stats: links[…]["wall_latency_ms"])
+    _set(conf, "timestamping/enabled", True)
     tls = opts.tls_files()
     if tls is not None:
         tls.check()
