@@ -101,13 +101,16 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     for k in sorted(set(lock) | set(inp), key=int):
         lo, ip = lock.get(k, {}), inp.get(k, {})
         rows.append([k, _f(lo.get("rtf"), ".2f", "×"), _f(ip.get("rtf"), ".2f", "×"),
-                     _f(r.get("ratio", {}).get(k), ".3f"), _f(lo.get("tick_ms"), ".3f"),
+                     _f(r.get("ratio", {}).get(k), ".3f"), _f(lo.get("rtf_cpu_bound"), ".2f", "×"),
+                     _f(ip.get("rtf_cpu"), ".2f", "×"), _f(lo.get("tick_ms"), ".3f"),
                      _f(ip.get("tick_ms"), ".3f"), _f(lo.get("startup_s"), ".1f"),
                      _f(lo.get("rss_mb_median"), ".1f"), _f(lo.get("rss_mb_max"), ".1f"),
                      _cpu(lo.get("cpu_ms_per_tick")),
                      f"{_f(lo.get('duration_s'), 'g')} s × {lo.get('repeats', '–')}"])
     out.append(("Lockstep (swarmrt up) vs in-process simulator",
-                ["N", "lockstep RTF", "in-process RTF", "ratio", "lockstep ms/tick",
+                ["N", "lockstep RTF", "in-process RTF", "ratio",
+                 "lockstep CPU-bound RTF (idle cores)", "in-process RTF in CPU time",
+                 "lockstep ms/tick",
                  "in-process ms/tick", "start-up s", "robot RSS MB (median)", "robot RSS MB (max)",
                  "lockstep CPU ms/tick: total (robots, plant, router, supervisor)",
                  "sim time × runs"], rows))
@@ -147,11 +150,15 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     if st:
         b, s = st["big"], st["sweep"]
         rows = [[f"{b['robots']} robots × {b['duration_s']:g} s", _f(b["wall_s"], ".1f", " s"),
-                 _f(b["tick_loop_s"], ".1f", " s"), "30 s"],
+                 _f(b.get("cpu_s"), ".1f", " s"),
+                 f"tick loop {_f(b['tick_loop_s'], '.1f')} s wall, "
+                 f"{_f(b.get('tick_loop_cpu_s'), '.1f')} s CPU", "30 s"],
                 [f"sweep {s['runs']} × {s['duration_s']:g} s ({s['workers']} workers)",
-                 _f(s["wall_s"], ".1f", " s"), f"median run {_f(s['run_wall_s_median'], '.2f')} s",
-                 "120 s"]]
-        out.append(("In-process targets", ["what", "wall", "detail", "target"], rows))
+                 _f(s["wall_s"], ".1f", " s"), _f(s.get("cpu_s_total"), ".1f", " s"),
+                 f"median run {_f(s['run_wall_s_median'], '.2f')} s wall, "
+                 f"{_f(s.get('run_cpu_s_median'), '.2f')} s CPU; idle-machine estimate "
+                 f"{_f(s.get('idle_estimate_s'), '.1f')} s", "120 s"]]
+        out.append(("In-process targets", ["what", "wall", "CPU", "detail", "target"], rows))
     rows = [[t["target"], _f(t["measured"], ".4g"), "yes" if t["ok"] else "NO"]
             for t in r.get("targets", [])]
     out.append(("Issue 7 targets on this run", ["target", "measured", "met"], rows))

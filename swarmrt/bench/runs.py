@@ -179,9 +179,20 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
 
 
 def run_sim_timed(path: Path, run_dir: Path) -> dict[str, Any]:
-    """The in-process simulator on the scenario file ``path``; returns its summary."""
+    """The in-process simulator on the scenario file ``path``; returns its summary, with
+    ``bench_cpu_s``: this process's CPU time over the tick loop (from tick 0 to the last tick,
+    taken in the ``on_tick`` hook) — what the loop would take with a core to itself."""
     topo = load_topology(path)
-    return run_sim(topo, run_dir, topology_path=path).summary
+    cpu: dict[str, float] = {}
+
+    def on_tick(k: int, t: float, poses, outputs) -> None:
+        if k == 0:
+            cpu["first"] = time.process_time()
+        cpu["last"] = time.process_time()
+
+    summary = run_sim(topo, run_dir, topology_path=path, on_tick=on_tick).summary
+    summary["bench_cpu_s"] = cpu["last"] - cpu["first"] if cpu else None
+    return summary
 
 
 def median(values: list[float]) -> float:
@@ -209,8 +220,18 @@ def lockstep_entry(runs: list[UpRun]) -> dict[str, Any]:
         "rss_mb_median": median(robots) if robots else None,
         "plant_rss_mb": max(plant) if plant else None,
         "cpu_ms_per_tick": cpu_per_tick(runs[-1]),
+        "rtf_cpu_bound": cpu_bound_rtf(cpu_per_tick(runs[-1]), float(s["dt"]), _cores()),
         "repeats": len(runs),
     }
+
+
+def _cores() -> int:
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 def cpu_per_tick(run: UpRun) -> dict[str, float]:
@@ -222,17 +243,30 @@ def cpu_per_tick(run: UpRun) -> dict[str, float]:
     return out
 
 
+def cpu_bound_rtf(cpu_ms_per_tick: dict[str, float], dt: float, cores: int) -> float | None:
+    """The RTF the run could reach if it had ``cores`` idle cores and no latency:
+    dt / (total CPU per tick / cores). An upper bound that ignores waiting on messages."""
+    total = cpu_ms_per_tick.get("total")
+    if not total:
+        return None
+    return dt / (total / 1e3 / cores)
+
+
 def inprocess_entry(summaries: list[dict[str, Any]]) -> dict[str, Any]:
     s = summaries[0]
     ticks = int(s["ticks"])
     rtfs = [float(x["real_time_factor"]) for x in summaries]
     walls = [float(x["wall_time_s"]) for x in summaries]
+    cpus = [float(x["bench_cpu_s"]) for x in summaries if x.get("bench_cpu_s")]
     return {
         "rtf": median(rtfs),
         "rtf_runs": rtfs,
         "duration_s": float(s["duration_s"]),
         "ticks": ticks,
         "tick_ms": 1e3 * median(walls) / max(1, ticks),
+        # the same loop timed in CPU seconds: what an idle core would give (noise-robust)
+        "cpu_tick_ms": 1e3 * median(cpus) / max(1, ticks) if cpus else None,
+        "rtf_cpu": float(s["duration_s"]) / median(cpus) if cpus else None,
         "repeats": len(summaries),
     }
 

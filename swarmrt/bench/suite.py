@@ -96,15 +96,16 @@ def fit_exponent(points: dict[int, float]) -> float | None:
     return sum((x - mx) * (y - my) for x, y in pts) / sxx
 
 
-def _sweep_one(path: str, run_dir: str, duration: float, seed: int) -> float:
-    """One sweep run in a pool worker: run_sim on ``path`` for ``duration`` s with ``sim.seed``."""
+def _sweep_one(path: str, run_dir: str, duration: float, seed: int) -> tuple[float, float]:
+    """One sweep run in a pool worker: run_sim on ``path`` for ``duration`` s with ``sim.seed``;
+    returns (wall s, CPU s) of the whole run (loading, ticks, metrics, summary)."""
     from swarmrt.sim import run_sim
     from swarmrt.topology import load_topology
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     topo = load_topology(path, [f"sim.duration={duration!r}", f"sim.seed={seed}"])
     run_sim(topo, Path(run_dir), topology_path=path)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def sim_targets(work: Path, triangle: Path | None, log: Log, quick: bool) -> dict[str, Any]:
@@ -112,10 +113,11 @@ def sim_targets(work: Path, triangle: Path | None, log: Log, quick: bool) -> dic
     n, duration = (100, 60.0) if not quick else (16, 1.0)
     path = scenarios.write_swarm(work / "targets", n, duration, DT)
     log(f"in-process: {n} robots × {duration:g} s")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     summary = runs.run_sim_timed(path, work / "targets" / f"sim-{n}")
     big = {"robots": n, "duration_s": duration, "wall_s": time.perf_counter() - t0,
-           "tick_loop_s": float(summary["wall_time_s"]), "target_s": 30.0}
+           "cpu_s": time.process_time() - c0, "tick_loop_s": float(summary["wall_time_s"]),
+           "tick_loop_cpu_s": summary.get("bench_cpu_s"), "target_s": 30.0}
     count, workers = (100, 2) if not quick else (4, 2)
     sweep_duration = 60.0 if not quick else 1.0
     if triangle is not None and triangle.exists():
@@ -129,10 +131,14 @@ def sim_targets(work: Path, triangle: Path | None, log: Log, quick: bool) -> dic
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         futs = [pool.submit(_sweep_one, str(tri), str(sweep_dir / f"run-{i:03d}"),
                             sweep_duration, i) for i in range(count)]
-        walls = [f.result() for f in futs]
+        done = [f.result() for f in futs]
+    wall = time.perf_counter() - t0
+    cpus = [c for _, c in done]
     sweep = {"runs": count, "workers": workers, "scenario": tri_name, "duration_s": sweep_duration,
-             "wall_s": time.perf_counter() - t0, "run_wall_s_median": runs.median(walls),
-             "target_s": 120.0}
+             "wall_s": wall, "run_wall_s_median": runs.median([w for w, _ in done]),
+             "run_cpu_s_median": runs.median(cpus), "cpu_s_total": sum(cpus),
+             # the runs' CPU spread over the workers: the wall an otherwise idle machine would give
+             "idle_estimate_s": sum(cpus) / workers, "target_s": 120.0}
     return {"big": big, "sweep": sweep}
 
 
@@ -254,4 +260,8 @@ def evaluate_targets(r: dict[str, Any]) -> list[dict[str, Any]]:
             st["big"]["wall_s"], 30.0, False)
         add(f"in-process sweep {st['sweep']['runs']} × {st['sweep']['duration_s']:g} s on "
             f"{st['sweep']['workers']} workers ≤ 120 s [s]", st["sweep"]["wall_s"], 120.0, False)
+        add("  same, CPU-time estimate for an idle machine [s]", st["sweep"]["idle_estimate_s"],
+            120.0, False)
+        add(f"  {st['big']['robots']} robots, tick loop in CPU seconds [s]",
+            st["big"]["tick_loop_cpu_s"], 30.0, False)
     return t
