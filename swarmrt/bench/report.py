@@ -105,13 +105,14 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
                      _f(ip.get("rtf_cpu"), ".2f", "×"), _f(lo.get("tick_ms"), ".3f"),
                      _f(ip.get("tick_ms"), ".3f"), _f(lo.get("startup_s"), ".1f"),
                      _f(lo.get("rss_mb_median"), ".1f"), _f(lo.get("rss_mb_max"), ".1f"),
-                     _cpu(lo.get("cpu_ms_per_tick")),
+                     _f(lo.get("robot_uss_mb_median"), ".1f"), _cpu(lo.get("cpu_ms_per_tick")),
                      f"{_f(lo.get('duration_s'), 'g')} s × {lo.get('repeats', '–')}"])
     out.append(("Lockstep (swarmrt up) vs in-process simulator",
                 ["N", "lockstep RTF", "in-process RTF", "ratio",
                  "lockstep CPU-bound RTF (idle cores)", "in-process RTF in CPU time",
                  "lockstep ms/tick",
                  "in-process ms/tick", "start-up s", "robot RSS MB (median)", "robot RSS MB (max)",
+                 "robot USS MB (median, private)",
                  "lockstep CPU ms/tick: total (robots, plant, router, supervisor)",
                  "sim time × runs"], rows))
     rt = r.get("realtime", {})

@@ -64,6 +64,7 @@ class PeakMemory:
         self.watch = watch  # when this file appears, mark() (the plant's time series: tick 0)
         self.started_at: float | None = None
         self.peaks: dict[int, tuple[str, float]] = {}
+        self.uss_mb: dict[int, tuple[str, float]] = {}
         self.cpu_last: dict[int, float] = {}
         self.cpu_mark: dict[int, float] | None = None
         self._procs: dict[int, tuple[psutil.Process, str | None]] = {}
@@ -121,9 +122,20 @@ class PeakMemory:
             self._stop.wait(WATCH_EVERY_S)
 
     def mark(self) -> None:
-        """Snapshot CPU times now (at the first tick): :meth:`cpu_s` counts from here."""
+        """Snapshot CPU times now (at the first tick): :meth:`cpu_s` counts from here. Also
+        reads every process's USS (memory private to it: what one more robot costs)."""
         with self._lock:
             self.cpu_mark = self._sample()
+            for pid, (proc, role) in self._procs.items():
+                if role is None:
+                    continue
+                try:
+                    self.uss_mb[pid] = (role, proc.memory_full_info().uss / 2**20)
+                except (psutil.Error, AttributeError):
+                    continue
+
+    def uss_by_role(self, role: str) -> list[float]:
+        return sorted(mb for r, mb in self.uss_mb.values() if r == role)
 
     def by_role(self, role: str) -> list[float]:
         return sorted(mb for r, mb in self.peaks.values() if r == role)
@@ -165,8 +177,11 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
     from swarmrt.recorder import TIMESERIES
 
     topo = load_topology(path)
+    watch = Path(run_dir) / TIMESERIES
+    if watch.exists():  # a previous run in the same folder: tick 0 must be this run's
+        watch.unlink()
     t0 = time.perf_counter()
-    with PeakMemory(watch=Path(run_dir) / TIMESERIES) as mem:
+    with PeakMemory(watch=watch) as mem:
         result = run_up(topo, path, run_dir, UpOptions(clock=clock))
     total = time.perf_counter() - t0
     if result.error is not None or result.summary is None:
@@ -174,6 +189,7 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
     if not result.summary.get("real_time_factor"):
         raise RuntimeError(f"swarmrt up {path.name} ({clock}): summary has no real_time_factor")
     rss = {role: mem.by_role(role) for role in ("robot", "plant", "supervisor", "router")}
+    rss["robot_uss"] = mem.uss_by_role("robot")
     startup = None if mem.started_at is None else mem.started_at - t0
     return UpRun(result.summary, startup, total, rss, mem.cpu_s())
 
@@ -207,6 +223,7 @@ def lockstep_entry(runs: list[UpRun]) -> dict[str, Any]:
     walls = [float(r.summary["wall_time_s"]) for r in runs]
     robots = [mb for r in runs for mb in r.rss_mb.get("robot", [])]
     plant = [mb for r in runs for mb in r.rss_mb.get("plant", [])]
+    uss = [mb for r in runs for mb in r.rss_mb.get("robot_uss", [])]
     startups = [r.startup_s for r in runs if r.startup_s is not None]
     return {
         "rtf": median(rtfs),
@@ -219,6 +236,7 @@ def lockstep_entry(runs: list[UpRun]) -> dict[str, Any]:
         "rss_mb_max": max(robots) if robots else None,
         "rss_mb_median": median(robots) if robots else None,
         "plant_rss_mb": max(plant) if plant else None,
+        "robot_uss_mb_median": median(uss) if uss else None,
         "cpu_ms_per_tick": cpu_per_tick(runs[-1]),
         "rtf_cpu_bound": cpu_bound_rtf(cpu_per_tick(runs[-1]), float(s["dt"]), _cores()),
         "repeats": len(runs),
