@@ -97,7 +97,8 @@ class RobotProcess:
         # wall-clock one-way latency per in-link [ms]: arrival time − the publisher's Zenoh
         # timestamp (HLC, wall clock; zconfig turns timestamping on). Meaningful on one machine
         # (network namespaces) or clock-synchronised hosts; a measurement only, never used
-        # by the control. Reported in stats links[...]["wall_latency_ms"].
+        # by the control. Reported in stats links[...]["wall_latency_ms"] (p50, p99, max, mean and
+        # n = estimates that reached the process, before the tick checks: the transport's count).
         self._wall_lat: dict[str, tuple[Histogram, list[float]]] = {}
         self._started = False
         self.rejoin = rejoin  # restarted mid-run: initialise from what the neighbours say
@@ -222,15 +223,15 @@ class RobotProcess:
         if m["id"] != src:  # a valid message on the wrong key
             self.counters["dropped_bad"] += 1
             return
+        if latency_ms is not None:  # every estimate that reached this process, whatever its tick
+            h, total = self._wall_lat.setdefault(src, (Histogram(0.05, 2000.0), [0.0]))
+            h.add(latency_ms)
+            total[0] += latency_ms
         k, last = m["k"], self._est_k.get(src)
         if (last is not None and k <= last) or (self._pose_k is not None and k > self._pose_k + 1):
             self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
             return
         self.counters["received"] += 1
-        if latency_ms is not None:
-            h, total = self._wall_lat.setdefault(src, (Histogram(0.05, 2000.0), [0.0]))
-            h.add(latency_ms)
-            total[0] += latency_ms
         self._heard[src] = m["z"]
         if self.node.receive(src, k, m["z"]):
             self._est_k[src] = k

@@ -120,6 +120,8 @@ class ZenohOptions:
             args += ["--listen", e]
         if self.config_file is not None:
             args += ["--zenoh-config", str(self.config_file)]
+        if self.lease_ms != DEFAULT_LEASE_MS:
+            args += ["--lease-ms", str(int(self.lease_ms))]
         if self.connect_timeout_s != DEFAULT_CONNECT_TIMEOUT_S:
             args += ["--connect-timeout", repr(self.connect_timeout_s)]
         if self.secure_dir is not None:

@@ -1,0 +1,288 @@
+"""The triangle across real (virtual) hosts: Linux network namespaces on one bridge.
+
+Hosts (tests/netlab.py, 10.77.0.0/24 inside the lab's namespaces only): ``router`` (.1) runs
+`swarmrt router`, ``ctl`` (.2) the plant, the supervisor and a stats tap, ``r0``…``r3``
+(.10–.13) one `swarmrt agent` each — every process started with `ip netns exec HOST swarmrt …`,
+a Zenoh client of the router's address. The plant is started last, once every robot is up.
+
+* lockstep: the record is byte-identical to the in-process simulator's (which `swarmrt up`
+  equals, tests/test_up.py);
+* real time: the leader's RMSE within REALTIME_RMSE_TOL of a local real-time `swarmrt up`, and
+  link R2->R3 loses nothing. The followers are *not* compared: their RMSE depends on which
+  ticks miss their deadline (a held command), and two local real-time runs of 6 s already
+  differ by up to 7× (measured: R3 70.8 with 0 % misses vs 9.29 with 11.9 %); the leader,
+  which hears nobody, agrees to 0.05 % between those two runs;
+* 30 % packet loss on R3's input (nftables `numgen random mod 100 < 30 drop`, inside r3's
+  namespace), R3 on Zenoh's UDP transport: swarmrt's measured drop fraction of link R2->R3
+  (1 − estimates that reached R3 / estimates R2 published) is 0.30 ± 0.05, as is the one of the same
+  fault injected by swarmrt's own fault injector (`loss links=R2->R3 rate=0.3`);
+* the same loss with R3 on TCP: nothing is lost (TCP retransmits), the loss becomes latency —
+  R2->R3's wall-clock latency (robot stats ``wall_latency_ms``) grows;
+* a userspace relay (tests/netrelay.py) delaying R3's TCP link by 100 ms each way: R2->R3's
+  measured latency is 100 ms (+ the undelayed baseline), within RELAY_TOL_MS.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from swarmrt.runtime.up import UpOptions, run_up
+from swarmrt.sim import run_sim
+from swarmrt.topology import load_topology
+from tests.netlab import NetLab, missing_capability
+from tests.proctools import wait_gone
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIANGLE = ROOT / "topologies" / "triangle.toml"
+HOSTS = {"router": 1, "ctl": 2, "r0": 10, "r1": 11, "r2": 12, "r3": 13}
+PORT, RELAY_PORT = 7447, 7448
+LOSS_PERCENT = 30
+LOSS_TOL = 0.05
+RELAY_MS = 100.0
+RELAY_TOL_MS = 15.0
+REALTIME_RMSE_TOL = 0.02  # relative, the leader's RMSE (two local real-time runs: 0.05 %)
+
+pytestmark = [pytest.mark.processes, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def lab():
+    why = missing_capability(need_nft=True)
+    if why is not None:
+        pytest.skip(why)
+    net = NetLab(HOSTS).open()
+    try:
+        yield net
+    finally:
+        net.close()
+    out = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert net.prefix not in out, f"namespaces left behind:\n{out}"
+
+
+@dataclass
+class NetRun:
+    run_dir: Path
+    summary: dict
+    tap: list[dict] = field(default_factory=list)
+    nft_dropped: int | None = None
+
+    def final(self, proc: str) -> dict:
+        """The last counters ``proc`` published (its final ones when it stopped cleanly)."""
+        recs = [r["counters"] for r in self.tap if r["kind"] == "stats" and r["id"] == proc]
+        assert recs, f"no stats of {proc} on the bus"
+        return recs[-1]
+
+
+class Swarm:
+    """The processes of one run across the lab; :meth:`close` ends every one of them."""
+
+    def __init__(self, lab: NetLab, tmp: Path, run_id: str):
+        self.lab, self.tmp, self.run_id = lab, tmp, run_id
+        self.procs: dict[str, subprocess.Popen] = {}
+        (tmp / "logs").mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, host: str, argv: list[str]) -> subprocess.Popen:
+        log = (self.tmp / "logs" / f"{name}.log").open("wb")
+        env = dict(os.environ, RUST_LOG="error")
+        env.pop("SWARMRT_PARENT_PID", None)
+        p = subprocess.Popen(self.lab.exec_argv(host, [sys.executable, "-m", *argv]),
+                             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                             env=env, start_new_session=True, cwd=ROOT)
+        log.close()
+        self.procs[name] = p
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.tmp / "logs" / f"{name}.log").read_text(errors="replace")
+
+    def wait_for(self, what, timeout: float = 30.0, name: str = "") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if what():
+                return
+            if name and self.procs[name].poll() is not None:
+                break
+            time.sleep(0.05)
+        logs = "\n".join(f"--- {n}\n{self.log(n)[-1500:]}" for n in self.procs)
+        raise AssertionError(f"timed out waiting ({name or what})\n{logs}")
+
+    def stop(self, name: str, timeout: float = 3.0) -> None:
+        p = self.procs[name]
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+            try:
+                p.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=3)
+
+    def close(self) -> list[int]:
+        for name in self.procs:
+            self.stop(name)
+        return wait_gone([p.pid for p in self.procs.values()], 3.0)
+
+
+def _run_across(lab: NetLab, tmp: Path, clock: str, duration: float, r3_connect: str | None = None,
+                before_plant=None, relay_ms: float | None = None) -> NetRun:
+    """The triangle across the lab; ``r3_connect``: R3's endpoint (default the router's TCP)."""
+    run_id = f"net-{clock}-{os.getpid()}-{int(time.monotonic() * 1000) % 100000}"
+    router_ip = lab.ip("router")
+    tcp, udp = f"tcp/{router_ip}:{PORT}", f"udp/{router_ip}:{PORT}"
+    common = [str(TRIANGLE), "--run-id", run_id, "--set", f"sim.duration={duration}",
+              "--clock", clock]
+    sw = Swarm(lab, tmp, run_id)
+    impaired = False
+    tap_file = tmp / "tap.jsonl"
+    try:
+        # a 10 s lease: a client on a lossy link drops the router's session when it hears
+        # nothing from it for the router's lease (keep-alives every lease/4 are lost too)
+        sw.start("router", "router", ["swarmrt.cli", "router", "--listen", tcp, "--listen", udp,
+                                      "--lease-ms", "10000"])
+        sw.wait_for(lambda: "router ready" in sw.log("router"), name="router")
+        if relay_ms is not None:
+            sw.start("relay", "router", ["tests.netrelay", f"{router_ip}:{RELAY_PORT}",
+                                         f"{router_ip}:{PORT}", "--delay-ms", str(relay_ms)])
+            sw.wait_for(lambda: "relay ready" in sw.log("relay"), name="relay")
+        sw.start("tap", "ctl", ["tests.zenohtap", "--run-id", run_id, "--connect", tcp,
+                                "--out", str(tap_file)])
+        sw.wait_for(lambda: "tap ready" in sw.log("tap"), name="tap")
+        run_dir = tmp / "run"
+        sw.start("supervisor", "ctl", ["swarmrt.cli", "supervisor", *common, "--connect", tcp,
+                                       "--run-dir", str(run_dir)])
+        for i in range(4):
+            ep = r3_connect if (i == 3 and r3_connect) else tcp
+            sw.start(f"R{i}", f"r{i}", ["swarmrt.cli", "agent", *common, "--connect", ep,
+                                        "--robot", f"R{i}"])
+
+        def all_up() -> bool:
+            text = tap_file.read_text() if tap_file.exists() else ""
+            return all(f'"alive", "id": "{p}"' in text for p in
+                       ("supervisor", "R0", "R1", "R2", "R3"))
+
+        sw.wait_for(all_up, timeout=60)
+        if before_plant is not None:
+            before_plant()
+            impaired = True
+        sw.start("plant", "ctl", ["swarmrt.cli", "plant", *common, "--connect", tcp,
+                                  "--run-dir", str(run_dir), "--start-timeout", "30"])
+        for name in ("plant", "supervisor"):
+            rc = sw.procs[name].wait(timeout=duration * 10 + 60)
+            assert rc == 0, f"{name} exited with {rc}:\n{sw.log(name)}"
+        # a robot that lost the stop order (loss on its link) is stopped here: its final counters
+        # still leave (only its input is impaired) and the tap records them
+        for i in range(4):
+            try:
+                sw.procs[f"R{i}"].wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                sw.stop(f"R{i}")
+        time.sleep(0.5)
+        nft_dropped = lab.dropped_counter("r3")[0] if impaired else None
+    finally:
+        survivors = sw.close()
+        if impaired:
+            lab.nft_flush("r3")  # the lab is shared by the module's tests
+    assert survivors == [], f"processes survived: {survivors}"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    tap = [json.loads(ln) for ln in tap_file.read_text().splitlines() if ln.strip()]
+    return NetRun(run_dir, summary, tap, nft_dropped)
+
+
+def _link(run: NetRun, src: str = "R2", dst: str = "R3") -> tuple[float, dict]:
+    """(drop fraction, wall latency) of link src->dst from the final stats on the bus.
+
+    Arrived = ``wall_latency_ms.n``: every estimate of ``src`` that reached ``dst``'s process
+    (the link counter ``arrived`` counts only those that also pass the tick checks: with its
+    poses lost too, a robot drops an estimate more than one tick ahead of its newest pose)."""
+    published = run.final(src)["ticks"] + 1  # tick −1 (initial message) and one per step
+    lat = run.final(dst)["links"][f"{src}->{dst}"]["wall_latency_ms"]
+    return 1.0 - lat["n"] / published, lat
+
+
+def _fmt(lat: dict) -> str:
+    return (f"mean {lat['mean']:.2f} ms, p50 {lat['p50']:.2f}, p99 {lat['p99']:.2f}, "
+            f"max {lat['max']:.2f} (n = {lat['n']})")
+
+
+def test_lockstep_across_namespaces_equals_sim(lab, tmp_path):
+    run = _run_across(lab, tmp_path / "net", "lockstep", 4.0)
+    topo = load_topology(TRIANGLE, ["sim.duration=4.0"])
+    run_sim(topo, tmp_path / "sim")
+    assert run.summary["complete"] is True
+    assert (run.run_dir / "timeseries.csv").read_bytes() == \
+        (tmp_path / "sim" / "timeseries.csv").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def realtime_baseline(lab, tmp_path_factory) -> NetRun:
+    return _run_across(lab, tmp_path_factory.mktemp("rt"), "realtime", 4.0)
+
+
+def test_realtime_across_namespaces_matches_local(realtime_baseline, tmp_path):
+    net = realtime_baseline
+    topo = load_topology(TRIANGLE, ["sim.duration=4.0"])
+    local = run_up(topo, TRIANGLE, tmp_path / "local",
+                   UpOptions(clock="realtime", overrides=("sim.duration=4.0",)))
+    assert local.error is None, local.error
+    assert net.summary["recorded_ticks"] == local.summary["recorded_ticks"] == topo.ticks + 1
+    a = net.summary["robots"]["R0"]["rmse_position"]
+    b = local.summary["robots"]["R0"]["rmse_position"]
+    assert abs(a - b) <= REALTIME_RMSE_TOL * b, (a, b)
+    drop, lat = _link(net)
+    print(f"real time across namespaces: R0 RMSE {a:.4f} vs local {b:.4f}; deadline misses "
+          f"{net.summary['realtime']['deadline_miss_rate']:.4f} vs "
+          f"{local.summary['realtime']['deadline_miss_rate']:.4f}; R2->R3 drop {drop:.4f}, "
+          f"latency {_fmt(lat)}")
+    assert drop <= 0.01 and lat["p50"] < 10.0, (drop, lat)
+
+
+def test_udp_loss_is_measured_as_drop_fraction(lab, tmp_path):
+    r3_udp = f"udp/{lab.ip('router')}:{PORT}"
+    run = _run_across(lab, tmp_path / "net", "realtime", 8.0, r3_connect=r3_udp,
+                      before_plant=lambda: lab.drop_input("r3", LOSS_PERCENT))
+    drop, _ = _link(run)
+    print(f"UDP, {LOSS_PERCENT} % input loss: measured drop fraction R2->R3 = {drop:.3f}, "
+          f"(R3's input rule dropped {run.nft_dropped} packets)")
+    assert abs(drop - LOSS_PERCENT / 100) <= LOSS_TOL, drop
+    # the same fault from swarmrt's own injector (lockstep: deterministic, seeded)
+    topo = load_topology(TRIANGLE, ["sim.duration=8.0"])
+    inj = run_up(topo, TRIANGLE, tmp_path / "inj",
+                 UpOptions(overrides=("sim.duration=8.0",),
+                           faults=(f"loss links=R2->R3 rate={LOSS_PERCENT / 100}",)))
+    assert inj.error is None, inj.error
+    c = inj.summary["processes"]["R3"]["links"]["R2->R3"]
+    injected = c["dropped"] / c["arrived"]
+    print(f"swarmrt's injector, rate {LOSS_PERCENT / 100}: drop fraction R2->R3 = {injected:.3f}")
+    assert abs(injected - LOSS_PERCENT / 100) <= LOSS_TOL, injected
+    assert abs(injected - drop) <= 2 * LOSS_TOL, (injected, drop)
+
+
+def test_tcp_loss_becomes_latency(lab, tmp_path, realtime_baseline):
+    run = _run_across(lab, tmp_path / "net", "realtime", 6.0,
+                      before_plant=lambda: lab.drop_input("r3", LOSS_PERCENT))
+    drop, lat = _link(run)
+    _, base = _link(realtime_baseline)
+    print(f"TCP, {LOSS_PERCENT} % input loss: drop {drop:.4f}; latency R2->R3 {_fmt(lat)}; "
+          f"without loss {_fmt(base)}")
+    assert drop <= 0.01, drop  # TCP retransmits: nothing is lost …
+    assert lat["mean"] > base["mean"] + 5.0 and lat["p99"] > 100.0, (lat, base)  # … it is late
+
+
+def test_relay_delay_is_measured_as_latency(lab, tmp_path, realtime_baseline):
+    relay = f"tcp/{lab.ip('router')}:{RELAY_PORT}"
+    run = _run_across(lab, tmp_path / "net", "realtime", 6.0, r3_connect=relay, relay_ms=RELAY_MS)
+    drop, lat = _link(run)
+    _, base = _link(realtime_baseline)
+    print(f"relay {RELAY_MS:g} ms: drop {drop:.4f}; latency R2->R3 {_fmt(lat)}; "
+          f"without relay {_fmt(base)}")
+    assert drop <= 0.01, drop
+    assert abs(lat["p50"] - (RELAY_MS + base["p50"])) <= RELAY_TOL_MS, (lat, base)
+    assert abs(lat["mean"] - (RELAY_MS + base["mean"])) <= RELAY_TOL_MS, (lat, base)
