@@ -10,7 +10,7 @@ a Zenoh client of the router's address. The plant is started last, once every ro
 * real time: the leader's RMSE within REALTIME_RMSE_TOL of a local real-time `swarmrt up`, and
   link R2->R3 loses nothing. The followers are *not* compared: their RMSE depends on which
   ticks miss their deadline (a held command), and two local real-time runs of 6 s already
-  differ by up to 7× (measured: R3 70.8 with 0 % misses vs 9.29 with 11.9 %); the leader,
+  differ by up to 7.6× (measured: R3 70.8 with 0 % misses vs 9.29 with 11.9 %); the leader,
   which hears nobody, agrees to 0.05 % between those two runs;
 * 30 % packet loss on R3's input (nftables `numgen random mod 100 < 30 drop`, inside r3's
   namespace), R3 on Zenoh's UDP transport: swarmrt's measured drop fraction of link R2->R3
