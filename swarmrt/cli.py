@@ -311,6 +311,8 @@ def up(
         if connect or zenoh_config is not None:
             raise fail("--secure starts its own TLS router: drop --connect/--zenoh-config "
                        "(for several machines, start the roles one by one, see the README)")
+        if monitor is not None:
+            raise fail("--monitor does not speak TLS yet: run a closed swarm without it")
     run_dir = out or default_run_dir(topo)
     opts = UpOptions(
         secure_dir=secure,
