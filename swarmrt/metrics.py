@@ -9,6 +9,9 @@
 * E(t) = (Σ_followers |x_i − x_r − Δx_i|² + |y_i − y_r − Δy_i|² + wrap(θ_i − θ_r)²)^½ (§4.4);
   convergence time = first t after which E stays below ``[metrics] convergence_threshold``.
 * Control effort and chattering per robot: RMS and total variation of v and ω.
+* For experiments (:mod:`swarmrt.experiments`): the followers' shape error (:func:`shape_error`,
+  the pattern's distortion wherever it is) and its margin (:func:`shape_margin`), RMSE over a
+  time window (:func:`window_rmse`), and the answer of an error to an event (:func:`recovery`).
 
 Time series of the same quantities (for figures): :func:`formation_errors`, :func:`heading_errors`,
 :func:`leader_tracking_errors` (x_e0, y_e0, θ_e0 of DIGEST §3), :func:`leader_velocity_errors`,
@@ -169,6 +172,79 @@ def convergence_time(t: np.ndarray, e: np.ndarray, threshold: float) -> float | 
         return None
     idx = np.nonzero(above)[0]
     return float(t[0]) if len(idx) == 0 else float(t[idx[-1] + 1])
+
+
+def shape_error(ts: dict[str, np.ndarray], topology: Topology) -> np.ndarray:
+    """Distortion of the followers' formation, wherever it is [m]:
+    s(t) = max over follower pairs (i, j) of |(p_i − p_j) − (Δ_i − Δ_j)|.
+
+    Independent of the reference and of the leader: a formation that is intact but displaced
+    (e.g. behind a leader that does not track its reference) has s = 0. One follower: s = 0.
+    """
+    fol = [r for r in topology.robots if r.role == "follower"]
+    out = np.zeros_like(ts["t"])
+    for n, a in enumerate(fol):
+        for b in fol[n + 1 :]:
+            dx = ts[f"{a.id}.x"] - ts[f"{b.id}.x"] - (a.offset[0] - b.offset[0])
+            dy = ts[f"{a.id}.y"] - ts[f"{b.id}.y"] - (a.offset[1] - b.offset[1])
+            out = np.maximum(out, np.hypot(dx, dy))  # nan (a run that blew up) propagates
+    return out
+
+
+def shape_margin(topology: Topology) -> float:
+    """Half the smallest distance between two followers' desired positions [m] (Δ_i − Δ_j).
+
+    A shape error (:func:`shape_error`) beyond it lets two followers be nearer each other's slot
+    than their own: the pattern is no longer recognisable. inf with fewer than two followers.
+    """
+    offs = [r.offset for r in topology.robots if r.role == "follower"]
+    d = [math.hypot(a[0] - b[0], a[1] - b[1]) for n, a in enumerate(offs) for b in offs[n + 1 :]]
+    return 0.5 * min(d) if d else math.inf
+
+
+def window_rmse(
+    t: np.ndarray, e: np.ndarray, start: float, end: float | None = None
+) -> float | None:
+    """sqrt(mean |e|²) over the ticks with start ≤ t (< end); None when no finite sample."""
+    sel = t >= start - 1e-9
+    if end is not None:
+        sel &= t < end - 1e-9
+    x = e[sel]
+    if len(x) == 0:
+        return None
+    return _f(np.sqrt(np.mean(x**2))) if np.isfinite(x).all() else None
+
+
+def recovery(
+    t: np.ndarray, y: np.ndarray, t_event: float, t_until: float, pre_s: float = 2.0
+) -> dict[str, float | None]:
+    """How a signal y(t) (an error) answers an event at ``t_event``, up to ``t_until`` [s].
+
+    ``pre``: max of y over [t_event − pre_s, t_event); ``peak``: max over [t_event, t_until);
+    ``level`` = pre + max(0.5·pre, 0.05); ``recovery_s``: time from t_event to the first instant
+    after which y stays ≤ level until t_until (0 when y never leaves it; None when it never comes
+    back); ``at``: y at the first tick at or after t_event (a pose disturbance already shows
+    there); ``after``: max of y over the last second before t_until.
+    """
+    before = (t >= t_event - pre_s - 1e-9) & (t < t_event - 1e-9)
+    win = (t >= t_event - 1e-9) & (t < t_until - 1e-9)
+    if not before.any() or not win.any():
+        return {"pre": None, "at": None, "peak": None, "level": None, "recovery_s": None,
+                "after": None}
+    pre = float(np.max(y[before]))
+    level = pre + max(0.5 * pre, 0.05)
+    yw, tw = y[win], t[win]
+    bad = ~(yw <= level)  # nan counts as not recovered
+    if not bad.any():
+        rec: float | None = 0.0
+    elif bad[-1]:
+        rec = None
+    else:
+        rec = float(tw[np.nonzero(bad)[0][-1] + 1] - t_event)
+    tail = win & (t >= t_until - 1.0 - 1e-9)
+    return {"pre": _f(pre), "at": _f(yw[0]), "peak": _f(np.max(yw)), "level": _f(level),
+            "recovery_s": rec,
+            "after": _f(np.max(y[tail])) if tail.any() else None}
 
 
 def robot_metrics(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, dict[str, Any]]:
