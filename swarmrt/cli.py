@@ -553,6 +553,65 @@ def sweep(
 
 
 @app.command()
+def experiments(
+    out: Annotated[Path, typer.Option(help="Report folder (README.md + PNG figures)")] = Path(
+        "docs/experiments"),
+    runtime: Annotated[str, typer.Option(
+        help="sim (in-process) or up (every run as processes: slow)")] = "sim",
+    quick: Annotated[bool, typer.Option(
+        help="Short runs, few points: a smoke test of the whole pipeline, not the figures")] = False,
+    folder: Annotated[Path, typer.Option(
+        "--experiments", help="Folder of experiment files (*.toml)")] = Path("experiments"),
+    runs: Annotated[Path | None, typer.Option(
+        help="Where the run folders go (default runs/experiments-<time>/)")] = None,
+    jobs: Annotated[int | None, typer.Option(
+        help="Runs at once (default: core count for sim, 1 for up)")] = None,
+    keep_runs: Annotated[bool, typer.Option(
+        help="Keep every run's timeseries.csv (~5 MB per 60 s run)")] = False,
+    up_check: Annotated[bool | None, typer.Option(
+        help="Also run the process-runtime checks (files with up_check = true); "
+        "default: yes, except with --quick")] = None,
+    only: Annotated[list[str] | None, typer.Option(
+        help="Run only this experiment (file stem, repeatable); a partial report")] = None,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+) -> None:
+    """Run the paper's experiments (experiments/*.toml) and write the report with a verdict per
+    claim: OUT/README.md and its figures (see swarmrt/experiments.py)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from swarmrt.experiments import ExperimentError, run_experiments
+
+    if runtime not in ("sim", "up"):
+        raise fail(f"--runtime {runtime!r}: use sim or up")
+    show = progress and sys.stderr.isatty()
+    bar = Progress(TextColumn("[bold]experiments"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                   console=err_console, transient=True, disable=not show)
+    with bar:
+        task = bar.add_task("experiments", total=None, last="")
+
+        def on_done(done: int, total: int, label: str) -> None:
+            bar.update(task, completed=done, total=total, last=label[:60])
+            if not show:
+                err_console.print(f"[{done}/{total}] {label}", highlight=False, markup=False)
+
+        try:
+            res = run_experiments(
+                folder, out, runtime=runtime, quick=quick, runs_dir=runs, jobs=jobs,  # type: ignore[arg-type]
+                keep_runs=keep_runs, up_check=up_check, only=only or (), progress=on_done,
+                log=lambda s: err_console.print(f"experiments: {s}", highlight=False,
+                                                markup=False))
+        except ExperimentError as exc:
+            raise fail(str(exc)) from None
+    failed = [r for r in res.all_runs() if not r.ok]
+    console.print(f"experiments: {res.unique_runs} runs in {res.wall_s:.0f} s; report "
+                  f"{out / 'README.md'}; run folders {res.runs_dir}", highlight=False)
+    if failed:
+        raise fail(f"{len(failed)} run(s) failed; first: {failed[0].experiment}/"
+                   f"{failed[0].case}: {failed[0].error}", code=1)
+
+
+@app.command()
 def bench(
     robots: Annotated[str, typer.Option(help="Robot counts, comma-separated")] = "4,16,64,128",
     json_out: Annotated[Path | None, typer.Option(
