@@ -1192,12 +1192,23 @@ def sim_monitor(
 # pictures of the viewer
 
 
+SCREENSHOT_TRIES = 4
+
+
 def screenshot(viewer_url: str, png: Path) -> None:
     """Ask the viewer at ``viewer_url`` (``rerun+http://…/proxy``) to save its window to ``png``
     (a path on the viewer's machine)."""
     from rerun.experimental import ViewerClient
 
-    ViewerClient.connect(viewer_url).save_screenshot(str(Path(png).resolve()))
+    # a software renderer on a busy machine can miss the client's deadline: try a few times
+    for attempt in range(SCREENSHOT_TRIES):
+        try:
+            ViewerClient.connect(viewer_url).save_screenshot(str(Path(png).resolve()))
+            return
+        except TimeoutError:
+            if attempt == SCREENSHOT_TRIES - 1:
+                raise
+            time.sleep(1.0)
 
 
 def zoom_bounds(topology: Topology, t: float, margin: float = 5.0) -> tuple[float, ...]:

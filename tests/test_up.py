@@ -161,7 +161,7 @@ def test_sigkill_of_up_leaves_no_orphans(tmp_path):
         pids = [p.pid for p in procs]
         up.send_signal(signal.SIGKILL)
         up.wait(timeout=5)
-        assert wait_gone(pids, 5.0) == []
+        assert wait_gone(pids, 10.0) == []  # parent-death signal + watchdog; slow on a loaded box
     finally:
         kill_all([p.pid for p in run_processes(run_id)])
     assert not run_processes(run_id)

@@ -34,6 +34,7 @@ from swarmrt.topology import Topology
 
 STOP_GRACE_S = 2.5
 MONITOR_FLUSH_S = 10.0
+MONITOR_READY_S = 60.0
 READY_TIMEOUT_S = 15.0
 TOKEN_GONE_WAIT_S = 2.0  # a killed robot's liveliness token must be gone before its spare starts
 
@@ -204,10 +205,11 @@ class Launcher:
         for f in self.opts.faults:
             args += ["--fault", f]
         child = self._spawn("monitor", "monitor", "swarmrt.cli", args)
-        self._wait_for_any(child, ("recording:", "logging to", "web viewer:"))
+        # importing Rerun takes seconds on a busy machine: wait longer than for the router
+        self._wait_for_any(child, ("recording:", "logging to", "web viewer:"), MONITOR_READY_S)
 
-    def _wait_for_any(self, child: Child, lines: tuple[str, ...]) -> None:
-        deadline = time.monotonic() + READY_TIMEOUT_S
+    def _wait_for_any(self, child: Child, lines: tuple[str, ...], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             text = child.log.read_text(errors="replace") if child.log.exists() else ""
             if any(line in text for line in lines):
@@ -216,7 +218,7 @@ class Launcher:
                 raise UpError(f"{child.name} {describe_exit(child.proc.returncode)} at start; "
                               f"see {child.log}")
             time.sleep(0.02)
-        raise UpError(f"{child.name} not ready after {READY_TIMEOUT_S:g} s; see {child.log}")
+        raise UpError(f"{child.name} not ready after {timeout:g} s; see {child.log}")
 
     def _spawn_spare(self, rid: str) -> None:
         """A warm spare for a robot that a ``crash`` fault will restart: loaded and connected in
