@@ -34,6 +34,7 @@ import math
 import multiprocessing
 import os
 import re
+import resource
 import shlex
 import signal
 import subprocess
@@ -321,6 +322,7 @@ class Results:
     runs_dir: Path
     root: Path
     wall_s: float = 0.0
+    cpu_s: float = 0.0  # this process and every finished child (pool workers, up processes)
     unique_runs: int = 0
     rounds: int = 1
     jobs: int = 1
@@ -669,7 +671,7 @@ def run_experiments(
             planner.add(exp.id, cr, d, d.params, runs_dir / exp.id / case.name)
     workers = jobs or (1 if runtime == "up" else max(1, os.cpu_count() or 1))
     results.jobs = workers
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     n = len(planner.pending)
     if log:
         shared = sum(len(c.runs) for e in results.experiments.values() for c in e.cases.values())
@@ -691,6 +693,7 @@ def run_experiments(
             log(f"round {rounds}: {len(planner.pending)} more runs")
         unique += planner.execute(workers, progress)
     results.wall_s = time.perf_counter() - t0
+    results.cpu_s = _cpu_s() - c0
     results.unique_runs = unique
     results.rounds = rounds
     out.mkdir(parents=True, exist_ok=True)
@@ -698,6 +701,13 @@ def run_experiments(
     write_page(out, results, sections, verdicts, checks)
     write_results_json(runs_dir / RESULTS_JSON, results, verdicts, checks)
     return results
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children that have ended (pool workers are reaped
+    when the pool closes; the processes of an ``up`` run by their worker)."""
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
 
 
 # ----------------------------------------------------------------------------------------------
@@ -734,7 +744,11 @@ def write_page(out: Path, results: Results, sections: Sequence[Any], verdicts: S
         f"{time.strftime('%Y-%m-%d %H:%M')}, swarmrt at git {_git_commit(results.root)}; "
         f"{results.unique_runs} distinct runs ({len(runs)} with the ones experiments share) in "
         f"{results.wall_s:.0f} s wall on {results.jobs} worker(s) of a "
-        f"{os.cpu_count()}-core machine; runtime `{results.runtime}`"
+        f"{os.cpu_count()}-core machine ({results.cpu_s:.0f} CPU-seconds, so ≈ "
+        f"{results.cpu_s / max(1, results.jobs) / 60:.0f} min on {results.jobs} idle cores); "
+        f"runtime `{results.runtime}`"
+        + (" (the process-runtime checks as processes, `swarmrt up`)"
+           if results.runtime == "sim" and any(r.runtime == "up" for r in runs) else "")
         + (", **QUICK MODE: short runs and few points, the numbers below are not the "
            "experiments' figures**" if results.quick else "") + ".",
         "",

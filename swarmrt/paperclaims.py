@@ -26,6 +26,7 @@ How a verdict is decided (the same words as on the page, :func:`definitions_line
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -44,7 +45,7 @@ REL = 0.25
 CHANGE = 0.05
 FEW_S = 5.0
 PAPER_TOL = 0.25
-DPI = 72
+DPI = 80
 LAW = "follower.controller"
 KIND = "estimator.kind"
 LAWS = ("pd", "kanayama")
@@ -264,8 +265,33 @@ def _arr(xs: Sequence[Any] | None) -> np.ndarray:
 
 
 def _save(fig: Figure, out: Path, name: str) -> str:
-    fig.savefig(out / name, dpi=DPI, pil_kwargs={"compress_level": 6})
+    """Write ``fig`` as a 64-colour palette PNG (line plots lose nothing visible; ~¼ the size)."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})
+    buf.seek(0)
+    with Image.open(buf) as im:
+        im.convert("RGB").quantize(colors=64, method=Image.Quantize.MEDIANCUT).save(
+            out / name, optimize=True)
     return name
+
+
+def _fit_y(ax: Any, runs: Iterable[RunResult | None], key: str, t0: float, t1: float,
+           log: bool = True) -> None:
+    """y-limits that hold every curve ``key`` of ``runs`` over t0 ≤ t ≤ t1 (the shown part)."""
+    vals = []
+    for r in runs:
+        if r is None or not r.ok or not r.curves:
+            continue
+        t = _arr(r.curves["t"])
+        y = _arr(r.curves[key]) if key in ("E", "shape", "speed") else _arr(
+            r.curves["track"][key])
+        y = y[(t >= t0) & (t <= t1) & np.isfinite(y) & ((y > 0) if log else True)]
+        vals += [float(y.min()), float(y.max())] if len(y) else []
+    if vals:
+        lo, hi = min(vals), max(vals)
+        ax.set_ylim(lo / 1.5, hi * 1.5) if log else ax.set_ylim(0.0, hi * 1.1)
 
 
 def _img(name: str, alt: str) -> str:
@@ -278,7 +304,7 @@ def _fig(nrows: int, ncols: int, w: float, h: float, bottom_in: float = 0.5,
     fig = Figure(figsize=(w, h))
     axes = fig.subplots(nrows, ncols, squeeze=False)
     fig.subplots_adjust(left=0.6 / w, right=1.0 - 0.15 / w, bottom=bottom_in / h,
-                        top=1.0 - top_in / h, wspace=0.75 * ncols / w, hspace=0.55 * nrows / h)
+                        top=1.0 - top_in / h, wspace=0.75 * ncols / w, hspace=0.9 * nrows / h)
     return fig, axes
 
 
@@ -470,13 +496,15 @@ def section_trajectories(er: ExperimentResults, results: Results, out: Path
         r = cr.one({LAW: "pd", KIND: "distributed"})
         a = ax[0, n]
         if r is not None and r.ok and r.curves:
-            rx, ry = r.curves["ref"]
-            a.plot(_arr(rx), _arr(ry), "k--", lw=1.0, label="reference")
+            rx, ry = (_arr(v) for v in r.curves["ref"])
+            a.plot(rx, ry, "k--", lw=1.0, label="reference")
             for rid, (x, y) in r.curves["xy"].items():
                 a.plot(_arr(x), _arr(y), lw=0.9, label=rid)
-            a.set_aspect("equal", adjustable="datalim")
-            _legend(a, fontsize=7)
-        a.set_title(f"{shape}: paths (PD, proposed)", fontsize=10)
+            pad = 12.0  # the PD start-up excursions reach far beyond: clip to the path
+            a.set_xlim(np.nanmin(rx) - pad, np.nanmax(rx) + pad)
+            a.set_ylim(np.nanmin(ry) - pad, np.nanmax(ry) + pad)
+            _legend(a, fontsize=6)
+        a.set_title(f"{shape}: paths (PD, proposed; reference ± 12 m)", fontsize=10)
         b = ax[1, n]
         for law in LAWS:
             for kind, ls in (("distributed", "-"), ("consensus", ":")):
@@ -1156,8 +1184,13 @@ def section_disturbances(er: ExperimentResults, results: Results, out: Path
         ax[0, 2].axhline(r0.m("shape_margin"), color="k", ls="-.", lw=0.8)
         t_ev = [e["t"] for e in r0.events]
         if t_ev:
+            t0, t1 = max(0.0, min(t_ev) - 5.0), min(r0.m("duration_s"), max(t_ev) + 15.0)
             for a in ax[0]:
-                a.set_xlim(max(0.0, min(t_ev) - 5.0), min(r0.m("duration_s"), max(t_ev) + 15.0))
+                a.set_xlim(t0, t1)
+            shown = [get("both", law) for law in LAWS] + [get("both", "pd", k)
+                                                         for k in ("centralized", "consensus")]
+            _fit_y(ax[0, 0], shown, "R0", t0, t1)
+            _fit_y(ax[0, 1], shown, "E", t0, t1)
         ax[0, 2].set_ylim(0, 2.0)
     sec.lines += ["", _img(_save(fig, out, "disturbances.png"), "disturbances"), "",
                   "Paper Figure 25 (responses to sudden disturbances) is not in our text.", ""]
@@ -1681,7 +1714,7 @@ def _short(text: str, n: int) -> str:
 
 
 def definitions_lines(results: Results) -> list[str]:
-    from swarmrt.experiments import DIVERGED_M
+    from swarmrt.experiments import DIVERGED_M, GROWTH
 
     return [
         "## How the numbers and verdicts are made", "",
@@ -1703,7 +1736,8 @@ def definitions_lines(results: Results) -> list[str]:
         "can be nearer each other's slot than their own). **Formation held** = shape error over "
         "the late window (last third, 40–60 s) below the margin; **lost** otherwise. "
         f"**Diverged** = non-finite values, or a robot more than {DIVERGED_M:g} m from its slot "
-        "over the late window.",
+        f"over the late window *and* still growing (more than {GROWTH:g} × its maximum over the "
+        "middle third): a large but constant lag is not a divergence.",
         f"- Fixed meanings: \"comparable\", \"slight\", \"marginal\" = within {REL:.0%} of the "
         f"reference value; \"significantly\" = better by at least {REL:.0%}; \"increased\", "
         f"\"slower\", \"faster\" = a relative change of more than {CHANGE:.0%}; \"within a few "
