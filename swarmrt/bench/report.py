@@ -144,9 +144,12 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     out.append((title, ["transport", "p50 µs", "p99 µs", "lost", "throughput msg/s",
                         "burst lost / sent"], rows))
     sc = r.get("scaling", {})
-    rows = [["lockstep (swarmrt up)", _f(sc.get("lockstep_exponent"), ".2f")],
-            ["in-process simulator", _f(sc.get("inprocess_exponent"), ".2f")]]
-    out.append(("Per-tick time vs N: fitted exponent b of ms/tick ≈ c·N^b", ["path", "b"], rows))
+    rows = [["lockstep (swarmrt up)", _f(sc.get("lockstep_exponent"), ".2f"),
+             _f(sc.get("lockstep_cpu_exponent"), ".2f")],
+            ["in-process simulator", _f(sc.get("inprocess_exponent"), ".2f"),
+             _f(sc.get("inprocess_cpu_exponent"), ".2f")]]
+    out.append(("Per-tick time vs N: fitted exponent b of ms/tick ≈ c·N^b",
+                ["path", "b (wall time)", "b (CPU time, all processes)"], rows))
     st = r.get("sim_targets")
     if st:
         b, s = st["big"], st["sweep"]

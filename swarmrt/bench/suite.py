@@ -219,6 +219,12 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
                 {int(k): v["tick_ms"] for k, v in out["lockstep"].items()}),
             "inprocess_exponent": fit_exponent(
                 {int(k): v["tick_ms"] for k, v in out["inprocess"].items()}),
+            # the same fits on CPU time per tick (robust to other load on the machine)
+            "lockstep_cpu_exponent": fit_exponent(
+                {int(k): (v["cpu_ms_per_tick"] or {}).get("total") or 0.0
+                 for k, v in out["lockstep"].items()}),
+            "inprocess_cpu_exponent": fit_exponent(
+                {int(k): v["cpu_tick_ms"] or 0.0 for k, v in out["inprocess"].items()}),
         }
         if cfg.sim_targets:
             out["sim_targets"] = sim_targets(work, cfg.triangle, log, cfg.quick)
