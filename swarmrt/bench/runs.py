@@ -67,6 +67,8 @@ class PeakMemory:
         self.uss_mb: dict[int, tuple[str, float]] = {}
         self.cpu_last: dict[int, float] = {}
         self.cpu_mark: dict[int, float] | None = None
+        self.ctx_last: dict[int, tuple[int, int]] = {}
+        self.ctx_mark: dict[int, tuple[int, int]] = {}
         self._procs: dict[int, tuple[psutil.Process, str | None]] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -103,6 +105,8 @@ class PeakMemory:
             try:
                 t = proc.cpu_times()
                 cpu[pid] = t.user + t.system
+                c = proc.num_ctx_switches()
+                self.ctx_last[pid] = (c.voluntary, c.involuntary)
             except psutil.Error:
                 continue
         self.cpu_last.update(cpu)
@@ -126,6 +130,7 @@ class PeakMemory:
         reads every process's USS (memory private to it: what one more robot costs)."""
         with self._lock:
             self.cpu_mark = self._sample()
+            self.ctx_mark = dict(self.ctx_last)
             for pid, (proc, role) in self._procs.items():
                 if role is None:
                     continue
@@ -133,6 +138,21 @@ class PeakMemory:
                     self.uss_mb[pid] = (role, proc.memory_full_info().uss / 2**20)
                 except (psutil.Error, AttributeError):
                     continue
+
+    def ctx_switches(self) -> dict[str, tuple[int, int]]:
+        """Context switches (voluntary, involuntary) of each process's *main thread* (what
+        /proc/PID/status counts) per role, from :meth:`mark` to the last sample: a robot's main
+        thread sleeps once per message it waits for; involuntary = preempted because the cores
+        were busy. Zenoh's own threads are not counted."""
+        out: dict[str, tuple[int, int]] = {}
+        for pid, (v0, i0) in self.ctx_mark.items():
+            role = self._procs[pid][1]
+            if role is None or pid not in self.ctx_last:
+                continue
+            v1, i1 = self.ctx_last[pid]
+            v, i = out.get(role, (0, 0))
+            out[role] = (v + v1 - v0, i + i1 - i0)
+        return out
 
     def uss_by_role(self, role: str) -> list[float]:
         return sorted(mb for r, mb in self.uss_mb.values() if r == role)
@@ -161,6 +181,7 @@ class UpRun:
     total_s: float
     rss_mb: dict[str, list[float]] = field(default_factory=dict)
     cpu_s: dict[str, float] = field(default_factory=dict)
+    ctx: dict[str, tuple[int, int]] = field(default_factory=dict)
 
     @property
     def rtf(self) -> float:
@@ -191,7 +212,7 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
     rss = {role: mem.by_role(role) for role in ("robot", "plant", "supervisor", "router")}
     rss["robot_uss"] = mem.uss_by_role("robot")
     startup = None if mem.started_at is None else mem.started_at - t0
-    return UpRun(result.summary, startup, total, rss, mem.cpu_s())
+    return UpRun(result.summary, startup, total, rss, mem.cpu_s(), mem.ctx_switches())
 
 
 def run_sim_timed(path: Path, run_dir: Path) -> dict[str, Any]:
@@ -239,6 +260,7 @@ def lockstep_entry(runs: list[UpRun]) -> dict[str, Any]:
         "robot_uss_mb_median": median(uss) if uss else None,
         "cpu_ms_per_tick": cpu_per_tick(runs[-1]),
         "rtf_cpu_bound": cpu_bound_rtf(cpu_per_tick(runs[-1]), float(s["dt"]), _cores()),
+        "ctx_switches_per_tick": ctx_per_tick(runs[-1]),
         "repeats": len(runs),
     }
 
@@ -259,6 +281,13 @@ def cpu_per_tick(run: UpRun) -> dict[str, float]:
     if out:
         out["total"] = sum(out.values())
     return out
+
+
+def ctx_per_tick(run: UpRun) -> dict[str, dict[str, float]]:
+    """Main-thread context switches per tick by role: voluntary (waits) and involuntary."""
+    ticks = max(1, int(run.summary["ticks"]))
+    return {role: {"voluntary": v / ticks, "involuntary": i / ticks}
+            for role, (v, i) in sorted(run.ctx.items())}
 
 
 def cpu_bound_rtf(cpu_ms_per_tick: dict[str, float], dt: float, cores: int) -> float | None:
