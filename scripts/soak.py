@@ -14,7 +14,9 @@ which runs, in a subprocess::
 higher priority than the rest of a busy machine, e.g. ``--nice -10``; the report says so);
 ``--doc PATH`` where the report goes, default ``docs/reliability-soak.md``; ``--no-doc`` writes
 only ``RUN/soak.json``; ``--label TEXT`` names the code that ran (e.g. a commit) in the report;
-``--analyse RUN`` redoes the analysis and the report of a finished run from its files).
+``--analyse RUN`` redoes the analysis and the report of a finished run from its files;
+``--control RUN`` adds a crash-free real-time run — made by ``soak.py --fault '' --no-doc`` —
+to the comparison of the formation error over the whole run).
 
 While the run goes, every ``--sample-every`` s (default 60) of simulation time — and once
 shortly after the first tick ("start") and once just before the last ("end") — it samples
@@ -27,11 +29,14 @@ After the run it reads ``summary.json`` and ``timeseries.csv``, runs the same sc
 faults in the in-process simulator (the crash-free reference), and reports, for every crash:
 when it was ordered, how long the robot was down (wall time), the formation error E(t) (§4.4)
 just before, its peak after, E at restart + 10 s beside the crash-free run's E at that time,
-and when E came back below its pre-crash level; then RSS and fds per role at start and end
-(growth flagged above 10 %), the deadline-miss rate and tick jitter from the summary, and the
-load average observed. The samples are appended to ``RUN/soak-samples.jsonl`` as they are taken; the
-figures are written to ``RUN/soak.json`` and the Markdown report;
-text after the line ``<!-- notes -->`` in an existing report is kept (hand-written notes).
+and when E came back below its pre-crash level; E over the whole run (median, p99, max,
+excursions above 1 and how many of them began within 10 s after a crash) beside crash-free
+runs, to tell what the crashes did from what real time on the machine did; then RSS and fds per
+role at start and end (growth flagged above 10 %), the deadline-miss rate and tick jitter from
+the summary, and the load average observed. The samples are appended to
+``RUN/soak-samples.jsonl`` as they are taken; the figures are written to ``RUN/soak.json`` and
+the Markdown report; text after the line ``<!-- notes -->`` in an existing report is kept
+(hand-written notes).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -60,6 +66,8 @@ NOTES_MARK = "<!-- notes -->"
 SAMPLES = "soak-samples.jsonl"
 RECOVERY_S = 10.0  # E is compared at restart + this many seconds
 GROWTH_LIMIT = 0.10
+EXCURSION = 1.0  # E above this after t = 60 s is an excursion (the crash-free E stays ≈ 0.1)
+SETTLE_S = 60.0  # statistics of E start here (the initial transient is over by ~20 s)
 
 
 @dataclass
@@ -156,8 +164,8 @@ def run_soak(topology: Path, duration: float, fault: str, run_dir: Path,
     wall time)."""
     argv = ["nice", "-n", str(nice)] if nice else []
     argv += [str(Path(sys.executable).with_name("swarmrt")), "up", str(topology),
-            "--clock", "realtime", "--set", f"sim.duration={duration:g}", "--fault", fault,
-            "--out", str(run_dir), "--no-progress"]
+            "--clock", "realtime", "--set", f"sim.duration={duration:g}",
+            *(["--fault", fault] if fault else []), "--out", str(run_dir), "--no-progress"]
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "soak-command.txt").write_text(" ".join(argv) + "\n")
     launched = time.monotonic()
@@ -176,7 +184,7 @@ def run_soak(topology: Path, duration: float, fault: str, run_dir: Path,
                     started = take = True  # "start": running, before the first crash
                 elif t is not None and started and not ended and t >= duration - 5.0:
                     ended = take = True
-                elif t is not None and t >= next_t:
+                elif t is not None and not ended and t >= next_t:
                     take = True
                 if t is not None:
                     while next_t <= t:
@@ -244,12 +252,62 @@ def recoveries(ts: dict[str, np.ndarray], e: np.ndarray, e_ref: np.ndarray,
     return out
 
 
-def per_role(samples: list[Sample]) -> list[dict[str, Any]]:
-    """RSS and fds at the first ("start") and last ("end") sample, per process name."""
+def error_stats(t: np.ndarray, e: np.ndarray, crash_times: list[float]) -> dict[str, Any]:
+    """E from t = SETTLE_S on: median, p99, max, share of time above EXCURSION, and the
+    excursions (E rising above EXCURSION; rises less than 1 s apart are one) — how many begin
+    within RECOVERY_S after a crash, beside the share of the time those windows cover (if the
+    crashes had nothing to do with them, the two shares would be about equal)."""
+    m = t >= SETTLE_S
+    tt, ee = t[m], e[m]
+    if len(tt) < 2:
+        return {}
+    above = ~(ee <= EXCURSION)  # nan counts as above
+    starts: list[float] = []
+    for i in np.nonzero(above[1:] & ~above[:-1])[0] + 1:
+        if not starts or tt[i] - starts[-1] > 1.0:
+            starts.append(float(tt[i]))
+    near_t = np.zeros(len(tt), dtype=bool)
+    for c in crash_times:
+        near_t |= (tt >= c) & (tt < c + RECOVERY_S)
+    near = sum(1 for x in starts if any(0.0 <= x - c < RECOVERY_S for c in crash_times))
+    span = float(tt[-1] - tt[0])
+    return {
+        "from_t": SETTLE_S, "to_t": float(tt[-1]),
+        "median": float(np.nanmedian(ee)), "p99": float(np.nanpercentile(ee, 99)),
+        "max": float(np.nanmax(ee)), "time_above": float(above.mean()),
+        "excursions": len(starts), "excursions_per_10min": len(starts) / (span / 600.0),
+        "excursions_after_crash": near,
+        "share_after_crash": near / len(starts) if starts else None,
+        "time_share_after_crash": float(near_t.mean()),
+    }
+
+
+def control_stats(control: Path) -> dict[str, Any]:
+    """The same figures for a crash-free real-time run (``--fault ''``) in ``control``."""
+    topo = load_topology(control / "topology.toml")
+    ts = load_timeseries(control / "timeseries.csv")
+    summary = json.loads((control / "summary.json").read_text())
+    out = error_stats(ts["t"], total_error(ts, topo), [])
+    meta = control / "soak-run.json"
+    load = None
+    if (control / SAMPLES).exists():
+        loads = [json.loads(ln)["load1"] for ln in (control / SAMPLES).read_text().splitlines()
+                 if ln.strip()]
+        load = sum(loads) / len(loads) if loads else None
+    out.update(duration_s=topo.sim.duration, realtime=summary.get("realtime"),
+               load1_mean=load, complete=summary.get("complete"),
+               nice=json.loads(meta.read_text()).get("nice") if meta.exists() else None)
+    return out
+
+
+def per_role(samples: list[Sample], duration: float) -> list[dict[str, Any]]:
+    """RSS and fds at the first sample ("start") and the first at t ≥ duration − 5 s ("end"; a
+    later one may catch the shutdown), per process name."""
     if not samples:
         return []
     walls = sorted({s.wall for s in samples})
-    first, last = walls[0], walls[-1]
+    late = sorted({s.wall for s in samples if s.t_sim is not None and s.t_sim >= duration - 5.0})
+    first, last = walls[0], (late[0] if late else walls[-1])
     rows = []
     names = sorted({s.name for s in samples if s.wall in (first, last)},
                    key=lambda n: ({"up": 0, "router": 1, "supervisor": 2, "plant": 3}.get(n, 4), n))
@@ -301,8 +359,10 @@ def analyse(topology: Topology, run_dir: Path, samples: list[Sample], wall: floa
         "E_ref_after_60s": {"median": float(np.median(e_ref[:n][tail])),
                             "max": float(np.max(e_ref[:n][tail]))} if tail.any() else None,
         "E_final": float(e[-1]), "E_ref_final": float(e_ref[-1]),
+        "E_stats": error_stats(t, e[:n], [c["t"] for c in f["crashes"]]),
+        "E_ref_stats": error_stats(t, e_ref[:n], [c["t"] for c in f["crashes"]]),
         "realtime": summary.get("realtime"),
-        "processes": per_role(samples),
+        "processes": per_role(samples, topology.sim.duration),
         "samples": [s.__dict__ for s in samples],
         "load1": {"min": min(loads), "mean": sum(loads) / len(loads), "max": max(loads)}
         if loads else None,
@@ -316,6 +376,11 @@ def analyse(topology: Topology, run_dir: Path, samples: list[Sample], wall: floa
 
 def _f(x: float | None, fmt: str = ".3f") -> str:
     return "—" if x is None or (isinstance(x, float) and np.isnan(x)) else format(x, fmt)
+
+
+def _e(x: float | None) -> str:
+    """A formation error: 3 decimals, or 3 significant digits when it is large."""
+    return _f(x, ".3g" if x is not None and abs(x) >= 1000 else ".3f")
 
 
 def report(r: dict[str, Any]) -> str:
@@ -355,7 +420,7 @@ def report(r: dict[str, Any]) -> str:
         f"- The run {'completed' if r['complete'] else 'did NOT complete'}: "
         f"{r['ticks_recorded']} ticks recorded for {r['duration_s']:g} s, exit code "
         f"{r['exit_code']}, {r['wall_s']:.0f} s of wall time.",
-        f"- E at the end: {_f(r['E_final'])} (crash-free run: {_f(r['E_ref_final'])})."
+        f"- E at the end: {_e(r['E_final'])} (crash-free run: {_f(r['E_ref_final'])})."
         + (f" Crash-free E after t = 60 s: median {_f(r['E_ref_after_60s']['median'])}, "
            f"max {_f(r['E_ref_after_60s']['max'])}." if r["E_ref_after_60s"] else ""),
         "",
@@ -375,10 +440,11 @@ def report(r: dict[str, Any]) -> str:
     for i, x in enumerate(recs, 1):
         down = None if x["down_wall_s"] is None else 1e3 * x["down_wall_s"]
         lines.append(
-            f"| {i} | {x['t']:.2f} | {x['robot']} | {_f(down, '.1f')} | {_f(x['E_before'])} | "
-            f"{_f(x['E_peak_after'])} | {_f(x['E_restart_plus_10s'])} | "
-            f"{_f(x['E_ref_restart_plus_10s'])} | {_f(x['E_max_settled'])} | "
+            f"| {i} | {x['t']:.2f} | {x['robot']} | {_f(down, '.1f')} | {_e(x['E_before'])} | "
+            f"{_e(x['E_peak_after'])} | {_e(x['E_restart_plus_10s'])} | "
+            f"{_f(x['E_ref_restart_plus_10s'])} | {_e(x['E_max_settled'])} | "
             f"{_f(x['E_ref_max_settled'])} | {_f(x['recovered_after_s'], '.2f')} |")
+    lines += _stats_section(r)
     lines += [
         "",
         "## Memory and open file descriptors, start and end",
@@ -422,6 +488,45 @@ def report(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _stats_section(r: dict[str, Any]) -> list[str]:
+    """Is it the crashes? E over the whole run beside crash-free runs."""
+    rows = [("this run (real time, chaos)", r.get("E_stats") or {}, r["realtime"] or {},
+             r.get("load1", {}).get("mean") if r.get("load1") else None)]
+    c = r.get("control")
+    if c:
+        rows.append((f"control: real time, no faults, {c['duration_s']:g} s"
+                     + (f", nice {c['nice']}" if c.get("nice") else ""), c, c.get("realtime") or {},
+                     c.get("load1_mean")))
+    rows.append(("in-process simulator, no faults", r.get("E_ref_stats") or {}, {}, None))
+    out = [
+        "",
+        "## Is it the crashes? The formation error over the whole run",
+        "",
+        f"E from t = {SETTLE_S:g} s to the end. An *excursion* is E rising above "
+        f"{EXCURSION:g} (rises less than 1 s apart count once); *after a crash*: excursions that "
+        f"begin within {RECOVERY_S:g} s after a crash, beside the share of the run's time those "
+        "windows cover — were the crashes the cause, the first share would be far above the "
+        "second.",
+        "",
+        "| run | E median | E p99 | E max | time E > 1 | excursions / 10 min | after a crash "
+        "(share of time) | deadline misses | load (1 min, mean) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, st, rt, load in rows:
+        if not st:
+            continue
+        share = st.get("share_after_crash")
+        after = (f"{st['excursions_after_crash']} of {st['excursions']}"
+                 + (f" = {100 * share:.0f} % ({100 * st['time_share_after_crash']:.0f} %)"
+                    if share is not None and st.get("time_share_after_crash") else ""))
+        miss = rt.get("deadline_miss_rate")
+        out.append(
+            f"| {name} | {_e(st['median'])} | {_e(st['p99'])} | {_e(st['max'])} | "
+            f"{100 * st['time_above']:.2f} % | {st['excursions_per_10min']:.1f} | {after} | "
+            f"{_f(None if miss is None else 100 * miss, '.2f')} % | {_f(load, '.1f')} |")
+    return out
+
+
 def write_doc(path: Path, text: str) -> None:
     notes = ""
     if path.exists():
@@ -442,6 +547,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--doc", type=Path, default=ROOT / "docs" / "reliability-soak.md")
     p.add_argument("--no-doc", action="store_true")
     p.add_argument("--label", default="", help="which code ran (e.g. a commit), for the report")
+    p.add_argument("--control", type=Path, default=None, metavar="RUN",
+                   help="a crash-free real-time run (soak.py --fault '') to compare E with")
     p.add_argument("--analyse", type=Path, default=None, metavar="RUN",
                    help="analyse a finished soak run folder again (no new run)")
     ns = p.parse_args(argv)
@@ -454,19 +561,23 @@ def main(argv: list[str] | None = None) -> int:
         code, wall, nice = meta["exit_code"], meta["wall_s"], meta.get("nice", 0)
     else:
         run_dir = ns.out or ROOT / "runs" / f"soak-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-        topo = load_topology(ns.topology, [f"sim.duration={ns.duration:g}"], [ns.fault])
+        topo = load_topology(ns.topology, [f"sim.duration={ns.duration:g}"],
+                             [ns.fault] if ns.fault else [])
         nice = ns.nice
         code, samples, wall = run_soak(ns.topology, ns.duration, ns.fault, run_dir,
                                        ns.sample_every, nice)
     command = (run_dir / "soak-command.txt").read_text().strip()
     command = command.replace(str(Path(sys.executable).with_name("swarmrt")), "swarmrt")
-    command = command.replace(str(ROOT) + "/", "").replace(str(run_dir), "RUN")
+    command = command.replace(str(run_dir.resolve()), "RUN").replace(str(run_dir), "RUN")
+    command = re.sub(r"\S*/(topologies/)", r"\1", command)  # the scenario, relative to the repo
     if not (run_dir / "summary.json").exists():
         print(f"[soak] no summary.json (exit code {code}); see {run_dir}", file=sys.stderr)
         return 1
     result = analyse(topo, run_dir, samples, wall, code, command)
     result["nice"] = nice
     result["label"] = ns.label
+    if ns.control is not None:
+        result["control"] = control_stats(ns.control)
     (run_dir / "soak.json").write_text(json.dumps(result, indent=1))
     text = report(result)
     if not ns.no_doc:
