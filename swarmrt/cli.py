@@ -630,12 +630,14 @@ def bench(
         help="The sweep's scenario (--sim-targets)")] = Path("topologies/triangle.toml"),
     keep: Annotated[Path | None, typer.Option(
         help="Keep every run folder under this folder")] = None,
+    only: Annotated[str | None, typer.Option(
+        help="Run only these parts, comma-separated: inprocess, lockstep, realtime, latency")] = None,
 ) -> None:
     """Measure lockstep/in-process speed, real-time jitter, latency and memory (issue 7)."""
     import json
 
     from swarmrt.bench.report import print_report, update_markdown
-    from swarmrt.bench.suite import BenchConfig, run_bench
+    from swarmrt.bench.suite import PARTS, BenchConfig, run_bench
 
     def counts(text: str, opt: str) -> list[int]:
         try:
@@ -647,9 +649,12 @@ def bench(
         return values
 
     rt = counts(realtime_robots, "--realtime-robots") if realtime_robots is not None else None
+    parts = PARTS if only is None else frozenset(p.strip() for p in only.split(",") if p.strip())
+    if not parts or not parts <= PARTS:
+        raise fail(f"--only {only!r}: choose from {', '.join(sorted(PARTS))}")
     cfg = BenchConfig(robots=counts(robots, "--robots"), realtime_robots=rt, quick=quick,
                       alternatives=alternatives, sim_targets=sim_targets, triangle=triangle,
-                      workdir=keep)
+                      workdir=keep, parts=parts)
     results = run_bench(
         cfg, log=lambda s: err_console.print(f"bench: {s}", highlight=False, markup=False))
     print_report(results, console)

@@ -37,6 +37,7 @@ Log = Callable[[str], None]
 DEFAULT_ROBOTS = (4, 16, 64, 128)
 REALTIME_MAX_ROBOTS = 64
 DT = 0.01
+PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency"})
 
 
 @dataclass
@@ -50,6 +51,7 @@ class BenchConfig:
     sim_targets: bool = False
     triangle: Path | None = None  # the sweep's scenario; default topologies/triangle.toml if found
     workdir: Path | None = None  # keep run folders here (default: a temporary folder, removed)
+    parts: frozenset[str] = PARTS  # which parts to run (all by default)
 
     def lockstep_duration(self, n: int) -> float:
         if self.quick:
@@ -142,6 +144,49 @@ def sim_targets(work: Path, triangle: Path | None, log: Log, quick: bool) -> dic
     return {"big": big, "sweep": sweep}
 
 
+def _transports(cfg: BenchConfig, work: Path, log: Log) -> dict[str, Any]:
+    """The ``latency`` and ``transports`` parts of the results."""
+    res: dict[str, Any] = {}
+    tcfg = cfg.transport_config()
+    run_id = f"bench-{uuid.uuid4().hex[:8]}"
+    log(f"latency: {tcfg.count} estimates, swarmrt vs bare zenoh; "
+        f"throughput: bursts of {tcfg.burst}")
+    four = scenarios.write_swarm(work / "transport", 4, 1.0, DT)
+    z = transport.measure_zenoh(tcfg, four, run_id)
+    lat = z["latency"]
+    res["latency"] = {
+        "payload_bytes": z["payload_bytes"],
+        "messages": lat["swarmrt"]["messages"],
+        "swarmrt_p50_us": lat["swarmrt"]["p50_us"],
+        "swarmrt_p99_us": lat["swarmrt"]["p99_us"],
+        "swarmrt_callback_p50_us": lat.get("swarmrt_callback", {}).get("p50_us"),
+        "swarmrt_callback_p99_us": lat.get("swarmrt_callback", {}).get("p99_us"),
+        "zenoh_p50_us": lat["bare"]["p50_us"],
+        "zenoh_p99_us": lat["bare"]["p99_us"],
+        "lost": {"swarmrt": lat["swarmrt"]["lost"], "zenoh": lat["bare"]["lost"]},
+    }
+    if res["latency"]["zenoh_p50_us"]:
+        res["latency"]["overhead_ratio_p50"] = (res["latency"]["swarmrt_p50_us"]
+                                                / res["latency"]["zenoh_p50_us"])
+        res["latency"]["overhead_ratio_p99"] = (res["latency"]["swarmrt_p99_us"]
+                                                / res["latency"]["zenoh_p99_us"])
+    alts: dict[str, Any] = {
+        "zenoh": {"latency": lat["bare"], "throughput": z["throughput"]["bare"]},
+        "swarmrt": {"latency": lat["swarmrt"], "throughput": z["throughput"]["swarmrt"]},
+    }
+    if tcfg.alternatives:
+        for name, fn in (("zmq", lambda: transport.measure_zmq(tcfg, z["payload_bytes"])),
+                         ("cyclonedds", lambda: transport.measure_cyclonedds(
+                             tcfg, z["payload_bytes"], run_id))):
+            log(f"alternative transport: {name}")
+            try:
+                alts[name] = fn()
+            except transport.TransportError as exc:
+                alts[name] = {"skipped": str(exc)}
+    res["transports"] = alts
+    return res
+
+
 def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     """Run every part of the benchmark and return the results (see :mod:`swarmrt.bench.report`)."""
     own = cfg.workdir is None
@@ -149,68 +194,32 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     work.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     out: dict[str, Any] = {"machine": machine_info(), "config": {
-        "robots": cfg.robots, "realtime_robots": cfg.realtimes(), "quick": cfg.quick, "dt": DT}}
+        "robots": cfg.robots, "realtime_robots": cfg.realtimes(), "quick": cfg.quick, "dt": DT,
+        "parts": sorted(cfg.parts)}}
     try:
-        out["inprocess"] = {}
-        for n in cfg.robots:
+        parts = cfg.parts
+        out["inprocess"], out["lockstep"], out["realtime"] = {}, {}, {}
+        for n in cfg.robots if "inprocess" in parts else []:
             path = scenarios.write_swarm(work / "inprocess", n, cfg.inprocess_duration(n), DT)
             reps = cfg.inprocess_repeats(n)
             log(f"in-process: {n} robots, {cfg.inprocess_duration(n):g} s × {reps}")
             sums = [runs.run_sim_timed(path, work / "inprocess" / f"{n}-{i}") for i in range(reps)]
             out["inprocess"][str(n)] = runs.inprocess_entry(sums)
-        out["lockstep"] = {}
-        for n in cfg.robots:
+        for n in cfg.robots if "lockstep" in parts else []:
             path = scenarios.write_swarm(work / "lockstep", n, cfg.lockstep_duration(n), DT)
             reps = cfg.lockstep_repeats(n)
             log(f"lockstep: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}")
             ups = [runs.run_up_timed(path, work / "lockstep" / f"{n}-{i}") for i in range(reps)]
             out["lockstep"][str(n)] = runs.lockstep_entry(ups)
-        out["ratio"] = {
-            k: out["lockstep"][k]["rtf"] / out["inprocess"][k]["rtf"] for k in out["lockstep"]
-        }
-        out["realtime"] = {}
-        for n in cfg.realtimes():
+        out["ratio"] = {k: out["lockstep"][k]["rtf"] / out["inprocess"][k]["rtf"]
+                        for k in out["lockstep"] if k in out["inprocess"]}
+        for n in cfg.realtimes() if "realtime" in parts else []:
             path = scenarios.write_swarm(work / "realtime", n, cfg.realtime_duration(n), DT)
             log(f"real time: {n} robots, {cfg.realtime_duration(n):g} s at Ts = {DT:g} s")
             run = runs.run_up_timed(path, work / "realtime" / f"{n}", clock="realtime")
             out["realtime"][str(n)] = runs.realtime_entry(run)
-        tcfg = cfg.transport_config()
-        run_id = f"bench-{uuid.uuid4().hex[:8]}"
-        log(f"latency: {tcfg.count} estimates, swarmrt vs bare zenoh; "
-            f"throughput: bursts of {tcfg.burst}")
-        four = scenarios.write_swarm(work / "transport", 4, 1.0, DT)
-        z = transport.measure_zenoh(tcfg, four, run_id)
-        lat = z["latency"]
-        out["latency"] = {
-            "payload_bytes": z["payload_bytes"],
-            "messages": lat["swarmrt"]["messages"],
-            "swarmrt_p50_us": lat["swarmrt"]["p50_us"],
-            "swarmrt_p99_us": lat["swarmrt"]["p99_us"],
-            "swarmrt_callback_p50_us": lat.get("swarmrt_callback", {}).get("p50_us"),
-            "swarmrt_callback_p99_us": lat.get("swarmrt_callback", {}).get("p99_us"),
-            "zenoh_p50_us": lat["bare"]["p50_us"],
-            "zenoh_p99_us": lat["bare"]["p99_us"],
-            "lost": {"swarmrt": lat["swarmrt"]["lost"], "zenoh": lat["bare"]["lost"]},
-        }
-        if out["latency"]["zenoh_p50_us"]:
-            out["latency"]["overhead_ratio_p50"] = (out["latency"]["swarmrt_p50_us"]
-                                                    / out["latency"]["zenoh_p50_us"])
-            out["latency"]["overhead_ratio_p99"] = (out["latency"]["swarmrt_p99_us"]
-                                                    / out["latency"]["zenoh_p99_us"])
-        alts: dict[str, Any] = {
-            "zenoh": {"latency": lat["bare"], "throughput": z["throughput"]["bare"]},
-            "swarmrt": {"latency": lat["swarmrt"], "throughput": z["throughput"]["swarmrt"]},
-        }
-        if tcfg.alternatives:
-            for name, fn in (("zmq", lambda: transport.measure_zmq(tcfg, z["payload_bytes"])),
-                             ("cyclonedds", lambda: transport.measure_cyclonedds(
-                                 tcfg, z["payload_bytes"], run_id))):
-                log(f"alternative transport: {name}")
-                try:
-                    alts[name] = fn()
-                except transport.TransportError as exc:
-                    alts[name] = {"skipped": str(exc)}
-        out["transports"] = alts
+        if "latency" in parts:
+            out.update(_transports(cfg, work, log))
         robots_rss = [e["rss_mb_max"] for e in out["lockstep"].values() if e["rss_mb_max"]]
         robots_rss += [e["rss_mb_max"] for e in out["realtime"].values() if e["rss_mb_max"]]
         out["rss_mb_max"] = max(robots_rss) if robots_rss else None
