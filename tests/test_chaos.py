@@ -183,6 +183,7 @@ def test_crash_in_real_time_robot_stops_neighbours_go_on(tmp_path):
     down = (t > f["crashes"][0]["t"] + 0.2) & (t < f["crashes"][0]["t"] + 1.2)
     pose = np.stack([ts["R2.x"][down], ts["R2.y"][down], ts["R2.theta"][down]])
     assert down.sum() > 50 and np.all(pose == pose[:, :1])  # stands still: (0, 0) applied
+    assert np.all(np.isnan(ts["R2.v"][down]))  # and the record does not show a stale command
     assert np.ptp(ts["R3.x"][down]) > 0.5  # R3 (listening to R2) does not wait for it
     after = t > f["restarts"][0]["t"] + 0.5
     assert np.ptp(ts["R2.x"][after]) > 1.0  # R2 moves again: the spare took over

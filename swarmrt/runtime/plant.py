@@ -259,7 +259,10 @@ class PlantProcess:
                     if arrived_k.get(rid, -1) < k - 1:
                         misses[rid] += 1
                         self.counters["deadline_misses"] += 1
-                recorder.write(k - 1, prev_poses, latest)
+                # a robot no longer expected (its process is gone) drives with (0, 0): its row
+                # says unknown (nan), as in lockstep, not the last command it sent
+                recorder.write(k - 1, prev_poses,
+                               {r: latest[r] if r in self.expected else None for r in self.ids})
                 self.counters["ticks"] = k
                 if k - 1 == ticks:
                     break
