@@ -47,8 +47,10 @@ class FollowerAgent(Agent):
         self._kind = est.kind
         self._egains = est.gains()
         self._init = est.init
-        # every robot that could be a peer, in robot order (a fixed order of the sum in ξ_i)
-        self._peer_order = [j for j in topology.robot_ids if j not in (self._leader, robot.id)]
+        # every robot that could be a peer, by its rank in robot order (the sum in ξ_i runs in
+        # this fixed order); a step sorts only the peers it holds: O(degree), not O(N)
+        self._peer_rank = {j: r for r, j in enumerate(topology.robot_ids)
+                           if j not in (self._leader, robot.id)}
         fol = topology.follower
         self._controller = fol.controller
         self._k1, self._k2, self._k3 = fol.k1, (0.0 if fol.controller == "p" else fol.k2), fol.k3
@@ -87,7 +89,11 @@ class FollowerAgent(Agent):
 
     def _estimate(self, obs: Observation) -> tuple[State5, EstimatorRate]:
         inputs = obs.inputs
-        peers = [inputs[j] for j in self._peer_order if j in inputs]
+        rank = self._peer_rank
+        held = [j for j in inputs if j in rank]
+        if len(held) > 1:
+            held.sort(key=rank.__getitem__)
+        peers = [inputs[j] for j in held]
         if self._kind == "distributed":
             leader = inputs.get(self._leader)
             return self._z, distributed_derivative(self._z, leader, peers, self._egains)
