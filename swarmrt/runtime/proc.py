@@ -7,17 +7,20 @@ Pitfalls handled here (measured with eclipse-zenoh 1.10.2):
 * Python's default SIGTERM skips cleanup — :func:`install_stop_handlers` turns SIGTERM/SIGINT
   into a :class:`threading.Event`;
 * a child must not outlive ``swarmrt up``, even when ``up`` is SIGKILLed — :func:`watch_parent`
-  sets ``PR_SET_PDEATHSIG`` (Linux) and a watchdog thread that polls the parent pid.
+  sets ``PR_SET_PDEATHSIG`` (Linux) and a watchdog thread that polls the parent pid, and ends
+  (``os._exit``) a child still alive :data:`ORPHAN_EXIT_S` after its parent's death.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 from swarmrt.runtime.zconfig import (
@@ -28,6 +31,8 @@ from swarmrt.runtime.zconfig import (
 )
 
 PARENT_ENV = "SWARMRT_PARENT_PID"
+ORPHAN_EXIT_S = 5.0  # a child still alive this long after its parent's death is ended
+EXIT_ORPHANED = 4
 PR_SET_PDEATHSIG = 1
 
 
@@ -49,11 +54,9 @@ def install_stop_handlers(stop: threading.Event) -> None:
 
     threading.Thread(target=relay, name="stop-relay", daemon=True).start()
 
-    def handler(signum, frame):  # noqa: ARG001
-        try:
+    def handler(signum, frame):
+        with contextlib.suppress(OSError):  # the pipe is full: a stop is already on its way
             os.write(w, b"s")
-        except OSError:  # the pipe is full: a stop is already on its way
-            pass
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
@@ -71,16 +74,19 @@ def watch_parent(stop: threading.Event) -> None:
             libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
         except (OSError, AttributeError):
             pass
-    if os.getppid() != parent:  # the parent died before prctl took effect
-        stop.set()
-        return
+    if os.getppid() != parent:  # the parent died before prctl took effect: nothing to save yet
+        os._exit(EXIT_ORPHANED)
 
     def poll() -> None:
-        while not stop.wait(0.5):
-            if os.getppid() != parent:
-                stop.set()
-                os.kill(os.getpid(), signal.SIGTERM)
-                return
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        stop.set()
+        os.kill(os.getpid(), signal.SIGTERM)
+        # a clean stop takes well under a second; a process still here is stuck in a call that
+        # cannot be interrupted (zenoh.open retrying, for --connect-timeout seconds, a router
+        # that died with the parent): end it rather than leave an orphan
+        time.sleep(ORPHAN_EXIT_S)
+        os._exit(EXIT_ORPHANED)
 
     threading.Thread(target=poll, name="parent-watch", daemon=True).start()
 
