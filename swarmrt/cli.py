@@ -665,6 +665,9 @@ def bench(
     if markdown is not None:
         update_markdown(markdown, results)
         console.print(f"markdown: {markdown}", highlight=False)
+    if results.get("errors"):
+        raise fail(f"{len(results['errors'])} benchmark run(s) failed; first: "
+                   f"{results['errors'][0]}", code=1)
 
 
 def main() -> None:

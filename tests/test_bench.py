@@ -77,6 +77,7 @@ def test_bench_quick_writes_every_required_key(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert not left, f"processes outlived swarmrt bench: {[p.cmdline() for p in left]}"
     r = json.loads(out.read_text())
+    assert r["errors"] == [], r["errors"]
     for key in ("rtf", "tick_ms", "startup_s", "rss_mb_max"):
         assert _number(r["lockstep"]["4"][key]), ("lockstep", key, r["lockstep"]["4"])
     assert _number(r["inprocess"]["4"]["rtf"])

@@ -116,7 +116,7 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
                  "lockstep CPU ms/tick: total (robots, plant, router, supervisor)",
                  "sim time × runs"], rows))
     rt = r.get("realtime", {})
-    rows = [[k, _f(None if e["deadline_miss_rate"] is None else 100 * e["deadline_miss_rate"],
+    rows = [[k, _f(None if e.get("deadline_miss_rate") is None else 100 * e["deadline_miss_rate"],
                    ".3f", " %"), _f(e.get("deadline_misses"), "d"),
              _f(e.get("jitter_p50_ms"), ".3f"), _f(e.get("jitter_p99_ms"), ".3f"),
              _f(e.get("jitter_max_ms"), ".2f"), _f(e.get("cmd_latency_p50_ms"), ".2f"),
@@ -166,6 +166,9 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     rows = [[t["target"], _f(t["measured"], ".4g"), "yes" if t["ok"] else "NO"]
             for t in r.get("targets", [])]
     out.append(("Issue 7 targets on this run", ["target", "measured", "met"], rows))
+    if r.get("errors"):
+        out.append(("Runs that failed (their figures are missing above)", ["error"],
+                    [[e] for e in r["errors"]]))
     return out
 
 

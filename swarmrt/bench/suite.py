@@ -187,6 +187,23 @@ def _transports(cfg: BenchConfig, work: Path, log: Log) -> dict[str, Any]:
     return res
 
 
+def _repeat(run: Callable[[int], Any], reps: int, log: Log, errors: list[str]) -> list[Any]:
+    """``run(i)`` for i < reps; a run that raises is logged and recorded in ``errors``, and the
+    others still count (a benchmark on a loaded machine must not lose every figure to one)."""
+    done = []
+    for i in range(reps):
+        try:
+            done.append(run(i))
+        except Exception as exc:
+            errors.append(f"{type(exc).__name__}: {exc}")
+            log(f"FAILED: {errors[-1]}")
+    return done
+
+
+def _failed(errors: list[str]) -> dict[str, Any]:
+    return {"error": errors[-1] if errors else "failed"}
+
+
 def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     """Run every part of the benchmark and return the results (see :mod:`swarmrt.bench.report`)."""
     own = cfg.workdir is None
@@ -196,6 +213,7 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     out: dict[str, Any] = {"machine": machine_info(), "config": {
         "robots": cfg.robots, "realtime_robots": cfg.realtimes(), "quick": cfg.quick, "dt": DT,
         "parts": sorted(cfg.parts)}}
+    errors: list[str] = []
     try:
         parts = cfg.parts
         out["inprocess"], out["lockstep"], out["realtime"] = {}, {}, {}
@@ -203,40 +221,53 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
             path = scenarios.write_swarm(work / "inprocess", n, cfg.inprocess_duration(n), DT)
             reps = cfg.inprocess_repeats(n)
             log(f"in-process: {n} robots, {cfg.inprocess_duration(n):g} s × {reps}")
-            sums = [runs.run_sim_timed(path, work / "inprocess" / f"{n}-{i}") for i in range(reps)]
-            out["inprocess"][str(n)] = runs.inprocess_entry(sums)
+            sums = _repeat(lambda i, p=path, n=n: runs.run_sim_timed(
+                p, work / "inprocess" / f"{n}-{i}"), reps, log, errors)
+            out["inprocess"][str(n)] = runs.inprocess_entry(sums) if sums else _failed(errors)
         for n in cfg.robots if "lockstep" in parts else []:
             path = scenarios.write_swarm(work / "lockstep", n, cfg.lockstep_duration(n), DT)
             reps = cfg.lockstep_repeats(n)
             log(f"lockstep: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}")
-            ups = [runs.run_up_timed(path, work / "lockstep" / f"{n}-{i}") for i in range(reps)]
-            out["lockstep"][str(n)] = runs.lockstep_entry(ups)
+            ups = _repeat(lambda i, p=path, n=n: runs.run_up_timed(
+                p, work / "lockstep" / f"{n}-{i}"), reps, log, errors)
+            out["lockstep"][str(n)] = runs.lockstep_entry(ups) if ups else _failed(errors)
         out["ratio"] = {k: out["lockstep"][k]["rtf"] / out["inprocess"][k]["rtf"]
-                        for k in out["lockstep"] if k in out["inprocess"]}
+                        for k in out["lockstep"]
+                        if out["lockstep"][k].get("rtf") and out["inprocess"].get(k, {}).get("rtf")}
         for n in cfg.realtimes() if "realtime" in parts else []:
             path = scenarios.write_swarm(work / "realtime", n, cfg.realtime_duration(n), DT)
             log(f"real time: {n} robots, {cfg.realtime_duration(n):g} s at Ts = {DT:g} s")
-            run = runs.run_up_timed(path, work / "realtime" / f"{n}", clock="realtime")
-            out["realtime"][str(n)] = runs.realtime_entry(run)
+            rt = _repeat(lambda i, p=path, n=n: runs.run_up_timed(
+                p, work / "realtime" / f"{n}", clock="realtime"), 1, log, errors)
+            out["realtime"][str(n)] = runs.realtime_entry(rt[0]) if rt else _failed(errors)
         if "latency" in parts:
-            out.update(_transports(cfg, work, log))
-        robots_rss = [e["rss_mb_max"] for e in out["lockstep"].values() if e["rss_mb_max"]]
-        robots_rss += [e["rss_mb_max"] for e in out["realtime"].values() if e["rss_mb_max"]]
+            try:
+                out.update(_transports(cfg, work, log))
+            except Exception as exc:  # a failed part is reported, the others still count
+                errors.append(f"latency: {type(exc).__name__}: {exc}")
+                log(f"FAILED: {errors[-1]}")
+        out["errors"] = errors
+        robots_rss = [e["rss_mb_max"] for e in out["lockstep"].values() if e.get("rss_mb_max")]
+        robots_rss += [e["rss_mb_max"] for e in out["realtime"].values() if e.get("rss_mb_max")]
         out["rss_mb_max"] = max(robots_rss) if robots_rss else None
         out["scaling"] = {
             "lockstep_exponent": fit_exponent(
-                {int(k): v["tick_ms"] for k, v in out["lockstep"].items()}),
+                {int(k): v.get("tick_ms") or 0.0 for k, v in out["lockstep"].items()}),
             "inprocess_exponent": fit_exponent(
-                {int(k): v["tick_ms"] for k, v in out["inprocess"].items()}),
+                {int(k): v.get("tick_ms") or 0.0 for k, v in out["inprocess"].items()}),
             # the same fits on CPU time per tick (robust to other load on the machine)
             "lockstep_cpu_exponent": fit_exponent(
-                {int(k): (v["cpu_ms_per_tick"] or {}).get("total") or 0.0
+                {int(k): (v.get("cpu_ms_per_tick") or {}).get("total") or 0.0
                  for k, v in out["lockstep"].items()}),
             "inprocess_cpu_exponent": fit_exponent(
-                {int(k): v["cpu_tick_ms"] or 0.0 for k, v in out["inprocess"].items()}),
+                {int(k): v.get("cpu_tick_ms") or 0.0 for k, v in out["inprocess"].items()}),
         }
         if cfg.sim_targets:
-            out["sim_targets"] = sim_targets(work, cfg.triangle, log, cfg.quick)
+            try:
+                out["sim_targets"] = sim_targets(work, cfg.triangle, log, cfg.quick)
+            except Exception as exc:
+                errors.append(f"sim targets: {type(exc).__name__}: {exc}")
+                log(f"FAILED: {errors[-1]}")
         out["targets"] = evaluate_targets(out)
     finally:
         if own:
@@ -258,13 +289,14 @@ def evaluate_targets(r: dict[str, Any]) -> list[dict[str, Any]]:
 
     lock, rt, lat = r.get("lockstep", {}), r.get("realtime", {}), r.get("latency", {})
     if "4" in lock:
-        add("lockstep RTF, 4 robots (triangle size) ≥ 20", lock["4"]["rtf"], 20.0, True)
+        add("lockstep RTF, 4 robots (triangle size) ≥ 20", lock["4"].get("rtf"), 20.0, True)
     if "64" in lock:
-        add("lockstep RTF, 64 robots ≥ 1", lock["64"]["rtf"], 1.0, True)
+        add("lockstep RTF, 64 robots ≥ 1", lock["64"].get("rtf"), 1.0, True)
     if "16" in rt:
-        add("real time 16 robots: deadline-miss rate < 0.1 %", rt["16"]["deadline_miss_rate"],
+        add("real time 16 robots: deadline-miss rate < 0.1 %", rt["16"].get("deadline_miss_rate"),
             0.001, False)
-        add("real time 16 robots: tick jitter p99 < 2 ms", rt["16"]["jitter_p99_ms"], 2.0, False)
+        add("real time 16 robots: tick jitter p99 < 2 ms", rt["16"].get("jitter_p99_ms"), 2.0,
+            False)
     if lat.get("overhead_ratio_p50") is not None:
         add("estimate latency p50 ≤ 1.5 × bare zenoh", lat["overhead_ratio_p50"], 1.5, False)
     if r.get("rss_mb_max") is not None:
