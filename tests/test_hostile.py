@@ -442,6 +442,7 @@ def _wait_for(cond, timeout: float, what: str) -> None:
 
 @pytest.mark.processes
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # ≈ 40 s on an idle machine; much more on 2 cores shared with others
 def test_hostile_flood_changes_nothing_and_is_counted(tmp_path, router):
     import zenoh
 
@@ -483,7 +484,7 @@ def test_hostile_flood_changes_nothing_and_is_counted(tmp_path, router):
         # every hostile message off its queue before it sends its final counters
         assert k_end < topo.ticks - 500, (
             f"the run reached tick {k_end} of {topo.ticks} during the flood: raise the duration")
-        out, err = up.communicate(timeout=240)
+        out, err = up.communicate(timeout=600)
         sub.undeclare()
         for pub in pubs.values():
             pub.undeclare()
