@@ -25,7 +25,8 @@ first tick, then SIGKILLs the victim and checks:
   row k needs every robot's command of tick k, so rows made ≤ min over robots of ticks stepped.
   Lost rows ≤ that − rows recorded; they are converted to wall time with the run's pace over
   the last 1.5 s before the kill (clock ticks seen per second) and must be ≤ 1 s (the recorder
-  flushes every 0.5 s).
+  flushes every 0.5 s) — to within one row: whether the plant received the last commands before
+  it died, and so made that row, no counter says.
 
 The figures (per group: trials, worst loss, process-table checks) are printed; ``pytest -s``
 shows them.
@@ -108,7 +109,12 @@ def _check_record(run_dir: Path, clean: list[str], trial: str) -> int:
     tail = body.pop()  # "" when the file ends with a newline, else a partial line
     n = len(body)
     assert n + 2 <= len(clean), f"{trial}: {n} rows, more than the clean record holds"
-    assert body == clean[1 : n + 1], f"{trial}: the record differs from the clean run"
+    # Once a process has stopped (its parent died), the plant may record a tick or two with
+    # that robot gone: its command is unknown (nan) there and the swarm differs from the clean
+    # run from then on — genuinely. Up to the first such row the record must be the clean one.
+    gone = next((i for i, row in enumerate(body) if "nan" in row.split(",")), n)
+    assert body[:gone] == clean[1 : gone + 1], f"{trial}: the record differs from the clean run"
+    assert all("nan" in row.split(",") for row in body[gone:]), f"{trial}: rows after a stop"
     assert clean[n + 1].startswith(tail), f"{trial}: the partial last line is not a prefix"
     ts = load_timeseries(run_dir / "timeseries.csv")  # the reader copes with the partial line
     assert len(ts["t"]) == n and list(ts["k"]) == list(range(n)), trial
@@ -213,12 +219,20 @@ def _trial(tmp: Path, n: int, victim: str, delay: float, clean: list[str], dt: f
         assert all(r["final"] for r in robots), trial
         made = min(r["ticks"] for r in robots)  # upper bound on the rows the plant had made
         lost_rows = max(0, made - rows)
-        window = [(t, k) for t, k in seen if t_kill - 1.5 <= t <= t_kill]
-        (ta, ka), (tb, kb) = window[0], window[-1]
-        pace = (kb - ka) / (tb - ta) if tb > ta else float("nan")  # ticks per wall second
-        lost_s = lost_rows / pace if lost_rows else 0.0
-        assert lost_s <= MAX_LOSS_S, (
-            f"{trial}: up to {lost_rows} rows lost ≈ {lost_s:.2f} s at {pace:.0f} ticks/s")
+        before = [(t, k) for t, k in seen if t <= t_kill]
+        if len(before) < 2:  # one tick seen in ≥ 0.5 s: only the doubtful row may be lost
+            assert lost_rows <= 1, (trial, lost_rows)
+            lost_s = 0.0
+        else:
+            window = [(t, k) for t, k in before if t >= t_kill - 1.5]
+            (ta, ka), (tb, kb) = (before[-2] if len(window) < 2 else window[0]), before[-1]
+            pace = (kb - ka) / (tb - ta)  # ticks per wall second over the last 1.5 s
+            lost_s = lost_rows / pace if lost_rows else 0.0
+            # the counters cannot tell whether the plant had received the last commands before
+            # it died (row `made − 1` written or never made): one row of the bound is that
+            # doubt — negligible at hundreds of ticks/s, 0.5 s when a starved swarm does 2/s
+            assert (lost_rows - 1) / pace <= MAX_LOSS_S, (
+                f"{trial}: up to {lost_rows} rows lost ≈ {lost_s:.2f} s at {pace:.1f} ticks/s")
     return {"rows": rows, "k_seen": k_seen, "lost_rows": lost_rows, "lost_s": lost_s,
             "gone_s": gone_s}
 
