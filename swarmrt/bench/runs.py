@@ -59,9 +59,13 @@ def _role(cmdline: list[str]) -> str | None:
 class PeakMemory:
     """Samples peak RSS and CPU time of this process's descendants by role in a thread."""
 
-    def __init__(self, every_s: float = RSS_EVERY_S, watch: Path | None = None):
+    def __init__(self, every_s: float = RSS_EVERY_S, watch: Path | None = None,
+                 last_tick: int | None = None):
         self.every_s = every_s
         self.watch = watch  # when this file appears, mark() (the plant's time series: tick 0)
+        # when its row of tick ``last_tick`` is written, mark_end() (before shutdown's CPU)
+        self.last_tick = last_tick
+        self.cpu_end: dict[int, float] | None = None
         self.started_at: float | None = None
         self.peaks: dict[int, tuple[str, float]] = {}
         self.uss_mb: dict[int, tuple[str, float]] = {}
@@ -69,6 +73,7 @@ class PeakMemory:
         self.cpu_mark: dict[int, float] | None = None
         self.ctx_last: dict[int, tuple[int, int]] = {}
         self.ctx_mark: dict[int, tuple[int, int]] = {}
+        self.ctx_end: dict[int, tuple[int, int]] | None = None
         self._procs: dict[int, tuple[psutil.Process, str | None]] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -118,12 +123,33 @@ class PeakMemory:
             if self.watch is not None and self.cpu_mark is None and self.watch.exists():
                 self.started_at = time.perf_counter()
                 self.mark()
+            elif self.cpu_mark is not None and self.cpu_end is None and self._last_row_written():
+                with self._lock:
+                    self.cpu_end = self._sample()
+                    self.ctx_end = dict(self.ctx_last)
             now = time.monotonic()
             if now >= next_sample:
                 with self._lock:
                     self._sample()
                 next_sample = now + self.every_s
             self._stop.wait(WATCH_EVERY_S)
+
+    def _last_row_written(self) -> bool:
+        """Whether the time series ends with the complete row of tick ``last_tick``."""
+        if self.watch is None or self.last_tick is None:
+            return False
+        try:
+            with self.watch.open("rb") as fh:
+                fh.seek(0, 2)
+                size = fh.tell()
+                fh.seek(max(0, size - 65536))
+                tail = fh.read()
+        except OSError:
+            return False
+        if not tail.endswith(b"\n"):
+            return False
+        last = tail.rstrip(b"\n").rsplit(b"\n", 1)[-1]
+        return last.startswith(f"{self.last_tick},".encode())
 
     def mark(self) -> None:
         """Snapshot CPU times now (at the first tick): :meth:`cpu_s` counts from here. Also
@@ -145,11 +171,12 @@ class PeakMemory:
         thread sleeps once per message it waits for; involuntary = preempted because the cores
         were busy. Zenoh's own threads are not counted."""
         out: dict[str, tuple[int, int]] = {}
+        end = self.ctx_end if self.ctx_end is not None else self.ctx_last
         for pid, (v0, i0) in self.ctx_mark.items():
             role = self._procs[pid][1]
-            if role is None or pid not in self.ctx_last:
+            if role is None or pid not in end:
                 continue
-            v1, i1 = self.ctx_last[pid]
+            v1, i1 = end[pid]
             v, i = out.get(role, (0, 0))
             out[role] = (v + v1 - v0, i + i1 - i0)
         return out
@@ -161,14 +188,16 @@ class PeakMemory:
         return sorted(mb for r, mb in self.peaks.values() if r == role)
 
     def cpu_s(self) -> dict[str, float]:
-        """CPU seconds per role from :meth:`mark` to the last sample (processes seen at mark)."""
+        """CPU seconds per role from :meth:`mark` to the last tick's row (or, if that was
+        missed, the last sample, which then includes some shutdown); processes seen at mark."""
         out: dict[str, float] = {}
         if self.cpu_mark is None:
             return out
+        end = self.cpu_end if self.cpu_end is not None else self.cpu_last
         for pid, t0 in self.cpu_mark.items():
             role = self._procs[pid][1]
-            if role is not None and pid in self.cpu_last:
-                out[role] = out.get(role, 0.0) + self.cpu_last[pid] - t0
+            if role is not None and pid in end:
+                out[role] = out.get(role, 0.0) + end[pid] - t0
         return out
 
 
@@ -182,6 +211,7 @@ class UpRun:
     rss_mb: dict[str, list[float]] = field(default_factory=dict)
     cpu_s: dict[str, float] = field(default_factory=dict)
     ctx: dict[str, tuple[int, int]] = field(default_factory=dict)
+    cpu_window_ok: bool = False  # the CPU window ended at the last tick's row (not later)
 
     @property
     def rtf(self) -> float:
@@ -202,7 +232,7 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
     if watch.exists():  # a previous run in the same folder: tick 0 must be this run's
         watch.unlink()
     t0 = time.perf_counter()
-    with PeakMemory(watch=watch) as mem:
+    with PeakMemory(watch=watch, last_tick=topo.ticks) as mem:
         result = run_up(topo, path, run_dir, UpOptions(clock=clock))
     total = time.perf_counter() - t0
     if result.error is not None or result.summary is None:
@@ -212,7 +242,9 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
     rss = {role: mem.by_role(role) for role in ("robot", "plant", "supervisor", "router")}
     rss["robot_uss"] = mem.uss_by_role("robot")
     startup = None if mem.started_at is None else mem.started_at - t0
-    return UpRun(result.summary, startup, total, rss, mem.cpu_s(), mem.ctx_switches())
+    run = UpRun(result.summary, startup, total, rss, mem.cpu_s(), mem.ctx_switches())
+    run.cpu_window_ok = mem.cpu_end is not None
+    return run
 
 
 def run_sim_timed(path: Path, run_dir: Path) -> dict[str, Any]:
@@ -261,6 +293,7 @@ def lockstep_entry(runs: list[UpRun]) -> dict[str, Any]:
         "cpu_ms_per_tick": cpu_per_tick(runs[-1]),
         "rtf_cpu_bound": cpu_bound_rtf(cpu_per_tick(runs[-1]), float(s["dt"]), _cores()),
         "ctx_switches_per_tick": ctx_per_tick(runs[-1]),
+        "cpu_window_ends_at_last_tick": runs[-1].cpu_window_ok,
         "repeats": len(runs),
     }
 
