@@ -33,6 +33,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import queue
 import random
 import signal
 import subprocess
@@ -114,20 +115,32 @@ def test_plant_keeps_the_first_command_of_a_tick():
     topo = load_topology(TRIANGLE, ["sim.duration=0.05"])
     plant = PlantProcess(topo, "x", Path("/nonexistent"), NOWHERE)
     plant.expected = set(topo.robot_ids)
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
 
     def publish_tick(k: int, t: float) -> None:  # every robot answers, then R1 is forged
         for rid in topo.robot_ids:
-            plant.q.put(("cmd", (keys.cmd("x", rid), messages.cmd(rid, k, (1.0, 0.5), {}), 0.0)))
-        forged = messages.cmd("R1", k, (99.0, -99.0), {})
-        plant.q.put(("cmd", (keys.cmd("x", "R1"), forged, 0.0)))
+            inbox.put((keys.cmd("x", rid), messages.cmd(rid, k, (1.0, 0.5), {})))
+        inbox.put((keys.cmd("x", "R1"), messages.cmd("R1", k, (99.0, -99.0), {})))
+
+    def zenoh_thread() -> None:  # hands each cmd to the plant as its Zenoh callback does
+        while (item := inbox.get()) is not None:
+            with plant._lock:
+                if not plant._closing:
+                    plant._lockstep_cmd(*item)
 
     plant._publish_tick = publish_tick  # type: ignore[method-assign]
+    feeder = threading.Thread(target=zenoh_thread, daemon=True)
+    feeder.start()
     rows = _Rows()
-    assert plant._run_lockstep(rows)  # type: ignore[arg-type]
+    try:
+        assert plant._run_lockstep(rows)  # type: ignore[arg-type]
+    finally:
+        inbox.put(None)
+        feeder.join(5)
     assert len(rows.rows) == topo.ticks + 1
     assert all(row["R1"] is not None and row["R1"].cmd == (1.0, 0.5) for row in rows.rows)
-    # the forged duplicates of the last tick stay queued (the run ends): all others counted
-    assert plant.counters["dropped_stale"] == topo.ticks
+    # every forged duplicate counted, except possibly the last tick's (the run may end first)
+    assert plant.counters["dropped_stale"] in (topo.ticks, topo.ticks + 1)
 
 
 # -- the forger ----------------------------------------------------------------------------------

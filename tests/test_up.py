@@ -185,6 +185,40 @@ def test_robot_death_is_reported(tmp_path):
             up.kill()
 
 
+def test_an_agent_that_raises_ends_its_robot_and_the_run(tmp_path):
+    """The agent steps on a Zenoh thread (run to completion): an exception there must not be
+    swallowed by zenoh-python — the robot prints the traceback, exits 1, and up reports it."""
+    src = tmp_path / "scenario"
+    src.mkdir()
+    (src / "broken.py").write_text(
+        "from swarmrt.agents.follower import FollowerAgent\n\n\n"
+        "class Broken(FollowerAgent):\n"
+        "    def step(self, obs):\n"
+        "        if obs.k == 50:\n"
+        "            raise RuntimeError('broken agent at tick 50')\n"
+        "        return super().step(obs)\n")
+    text = TRIANGLE.read_text()
+    i = text.index('id = "R2"')
+    (src / "t.toml").write_text(text[:i] + 'agent = "broken.py:Broken"\n' + text[i:])
+    run_id = f"t-raise-{os.getpid()}"
+    up = subprocess.Popen(
+        [sys.executable, "-m", "swarmrt.cli", "up", str(src / "t.toml"), "--out", str(tmp_path / "run"),
+         "--run-id", run_id, "--duration", "30", "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        _, err = up.communicate(timeout=120)
+        assert up.returncode == 1, err
+        assert "robot R2" in err and "exit" in err, err
+        log = (tmp_path / "run" / "logs" / "R2.log").read_text()
+        assert "RuntimeError: broken agent at tick 50" in log and "error in a Zenoh callback" in log
+    finally:
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGKILL)
+            up.wait()
+        kill_all([p.pid for p in run_processes(run_id)])
+    assert not run_processes(run_id)
+
+
 def test_two_runs_at_once_do_not_mix(tmp_path):
     a = _start_cli_up(tmp_path / "a", f"t-a-{os.getpid()}", 4.0)
     b = _start_cli_up(tmp_path / "b", f"t-b-{os.getpid()}", 4.0)

@@ -32,7 +32,6 @@ import contextlib
 import json
 import math
 import os
-import queue
 import random
 import signal
 import struct
@@ -152,7 +151,7 @@ def _zenoh_opts(a: WorkerArgs):
 
 def _zenoh_sub(a: WorkerArgs) -> dict[str, Any]:
     from swarmrt.runtime.robot import RobotProcess
-    from swarmrt.runtime.zconfig import open_session
+    from swarmrt.runtime.zconfig import direct, open_session
     from swarmrt.topology import load_topology
 
     assert a.topology is not None
@@ -179,17 +178,14 @@ def _zenoh_sub(a: WorkerArgs) -> dict[str, Any]:
 
     session = open_session(_zenoh_opts(a))
     try:
-        subs = [session.declare_subscriber(keys.estimate(a.run_id, ROBOT_SRC), on_estimate),
+        # the estimate subscription as a robot declares it (direct callback); the bare pair
+        # as zenoh-python's examples do (a plain callable: run on a Python thread of its own)
+        subs = [session.declare_subscriber(keys.estimate(a.run_id, ROBOT_SRC), direct(on_estimate)),
                 session.declare_subscriber(_bare_key(a.run_id), on_bare)]
         print("ready", flush=True)
-        started = time.monotonic()
-        while not rec.done(started):  # RobotProcess's loop, estimate branch only
-            try:
-                kind, payload = robot.q.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            if kind == "est":
-                robot._handle_estimate(*payload)
+        # the robot handles each estimate on the Zenoh thread (run to completion), as it does
+        # in a swarm: this thread only waits for the end
+        rec.wait()
         for s in subs:
             s.undeclare()
     finally:

@@ -34,7 +34,7 @@ from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
 from swarmrt.runtime.histogram import Histogram
 from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
-from swarmrt.runtime.zconfig import ZenohOptions, open_session
+from swarmrt.runtime.zconfig import ZenohOptions, direct, open_session, report_failure
 from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
@@ -50,8 +50,10 @@ class PlantProcess:
         clock: str = "lockstep",
         start_timeout: float = 30.0,
         stop: threading.Event | None = None,
+        base_dir: Path | None = None,
     ):
         self.topology = topology
+        self.base_dir = base_dir  # where ``file.py:Class`` agents are found (the topology's folder)
         self.run_id = keys.check_run_id(run_id)
         self.run_dir = Path(run_dir)
         self.zopts = zopts
@@ -75,9 +77,23 @@ class PlantProcess:
         # bounded memory and constant cost over hours of real time (see runtime/histogram.py)
         self.tick_jitter_ms = Histogram()
         self.cmd_latency_ms = Histogram()
+        # lockstep (see _run_lockstep): Zenoh threads and the main thread hold this lock while
+        # they touch the tick's state
+        self._lock = threading.RLock()
+        self._lockstep = False
+        self._closing = False
+        self._finished = threading.Event()
+        self.failures: list[BaseException] = []  # raised in a Zenoh callback: exit 1
 
     def _on_cmd(self, sample) -> None:
-        self.q.put(("cmd", (str(sample.key_expr), sample.payload.to_bytes(), time.perf_counter())))
+        at = time.perf_counter()
+        key, data = str(sample.key_expr), sample.payload.to_bytes()
+        if self._lockstep:
+            with self._lock:
+                if self._lockstep and not self._closing:  # (checked again: under the lock)
+                    self._lockstep_cmd(key, data)
+                    return
+        self.q.put(("cmd", (key, data, at)))
 
     def _on_alive(self, sample) -> None:
         self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
@@ -92,9 +108,10 @@ class PlantProcess:
         complete = False
         try:
             run = self.run_id
-            sub_cmd = session.declare_subscriber(keys.all_cmds(run), self._on_cmd)
+            fail = report_failure("plant", self.stop, self.failures)
+            sub_cmd = session.declare_subscriber(keys.all_cmds(run), direct(self._on_cmd, fail))
             sub_alive = session.liveliness().declare_subscriber(
-                keys.all_alive(run), self._on_alive, history=True
+                keys.all_alive(run), direct(self._on_alive, fail), history=True
             )
             self._pub_pose = {rid: session.declare_publisher(keys.pose(run, rid)) for rid in self.ids}
             self._pub_clock = session.declare_publisher(keys.clock(run))
@@ -104,7 +121,8 @@ class PlantProcess:
             try:
                 if not self._wait_for_robots():
                     return EXIT_START_TIMEOUT if not self.stop.is_set() else 0
-                recorder = Recorder(self.run_dir, self.topology, diag_keys_by_robot(self.topology))
+                recorder = Recorder(self.run_dir, self.topology,
+                                    diag_keys_by_robot(self.topology, self.base_dir))
                 if self.clock == "realtime":
                     complete = self._run_realtime(recorder)
                 else:
@@ -120,7 +138,7 @@ class PlantProcess:
                 sub_alive.undeclare()
         finally:
             session.close()
-        return 0
+        return 1 if self.failures else 0
 
     # -- helpers -----------------------------------------------------------------------------
 
@@ -185,54 +203,81 @@ class PlantProcess:
             self._pub_pose[rid].put(messages.pose(rid, k, t, self.plant.poses[rid]))
 
     # -- lockstep ----------------------------------------------------------------------------
+    #
+    # Run to completion: the Zenoh thread that receives the last expected command of tick k
+    # records row k, integrates and publishes tick k+1 (under self._lock), so a tick costs no
+    # hand-over to another thread per command. The main thread handles liveliness changes (a
+    # robot gone may complete the tick), the counters once a second and stop.
 
     def _run_lockstep(self, recorder: Recorder) -> bool:
-        dt, ticks = self.topology.sim.dt, self.topology.ticks
-        q = self.q
         last_stats = time.monotonic()
-        for k in range(ticks + 1):
-            t = k * dt
-            self.plant.disturb(k)
-            self._publish_tick(k, t)
-            outs: dict[str, Output | None] = dict.fromkeys(self.ids)
-            got: set[str] = set()
-            while not self.stop.is_set():
-                if self.expected <= got:
-                    break
-                try:
-                    kind, payload = q.get(timeout=0.5)
-                except queue.Empty:
-                    continue
+        with self._lock:
+            self._recorder = recorder
+            self._lockstep = True
+            self._begin_tick(0)
+        q = self.q
+        while not self._finished.is_set():
+            if self.stop.is_set():
+                with self._lock:
+                    self._closing = True
+                return False
+            try:
+                kind, payload = q.get(timeout=0.05)
+            except queue.Empty:
+                kind = ""
+            with self._lock:
                 if kind == "alive":
                     self._handle_alive(*payload)
-                    continue
-                key, data, _ = payload
-                m = self._decode_cmd(key, data)
-                if m is None:
-                    continue
-                rid = m["id"]
-                if m["k"] != k or rid in got:  # another tick, or a duplicate of this one
-                    self.counters["dropped_stale"] += 1
-                    continue
-                self.expected.add(rid)
-                got.add(rid)
-                outs[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
-            if self.stop.is_set():
-                return False
-            recorder.write(k, self.plant.poses, outs)
-            self.counters["ticks"] = k + 1
-            if k < ticks:
-                for rid, out in outs.items():
-                    if out is not None:
-                        self.plant.set_command(rid, *out.cmd)
-                    elif rid not in self.expected:
-                        self.plant.set_command(rid, 0.0, 0.0)
-                self.plant.advance()
-            now = time.monotonic()
-            if now - last_stats > 1.0:
-                self._publish_stats(final=False, complete=False)
-                last_stats = now
+                    self._finish_ticks()
+                elif kind == "cmd":  # queued before lockstep began
+                    self._lockstep_cmd(*payload[:2])
+                now = time.monotonic()
+                if now - last_stats > 1.0:
+                    self._publish_stats(final=False, complete=False)
+                    last_stats = now
+        with self._lock:
+            self._closing = True
         return True
+
+    def _begin_tick(self, k: int) -> None:
+        self._k = k
+        self._got: set[str] = set()
+        self._outs: dict[str, Output | None] = dict.fromkeys(self.ids)
+        self.plant.disturb(k)
+        self._publish_tick(k, k * self.topology.sim.dt)
+
+    def _lockstep_cmd(self, key: str, data: bytes) -> None:
+        m = self._decode_cmd(key, data)
+        if m is None:
+            return
+        rid = m["id"]
+        if m["k"] != self._k or rid in self._got:  # another tick, or a duplicate of this one
+            self.counters["dropped_stale"] += 1
+            return
+        self.expected.add(rid)
+        self._got.add(rid)
+        self._outs[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
+        self._finish_ticks()
+
+    def _finish_ticks(self) -> None:
+        """Record and integrate every tick whose expected commands are all in; begin the next."""
+        ticks = self.topology.ticks
+        while self.expected <= self._got and not self._finished.is_set():
+            if self.stop.is_set():
+                return
+            k, outs = self._k, self._outs
+            self._recorder.write(k, self.plant.poses, outs)
+            self.counters["ticks"] = k + 1
+            if k == ticks:
+                self._finished.set()
+                return
+            for rid, out in outs.items():
+                if out is not None:
+                    self.plant.set_command(rid, *out.cmd)
+                elif rid not in self.expected:
+                    self.plant.set_command(rid, 0.0, 0.0)
+            self.plant.advance()
+            self._begin_tick(k + 1)
 
     # -- real time ---------------------------------------------------------------------------
 
@@ -343,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     watch_parent(stop)
     topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
     proc = PlantProcess(topo, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
-                        ns.start_timeout, stop)
+                        ns.start_timeout, stop, base_dir=Path(ns.topology).resolve().parent)
     return proc.run()
 
 

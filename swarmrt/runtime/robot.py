@@ -2,9 +2,14 @@
 
 It subscribes to exactly what the robot may hear — its own pose from the plant and the estimate
 keys of its in-neighbours (a follower not pinned to the leader never subscribes to the leader's
-keys) — and publishes its estimate and its command. All Zenoh callbacks only enqueue; the main
-thread decodes, feeds the :class:`~swarmrt.node.RobotNode` and steps the agent, so the agent
-code is the same single-threaded code that runs in the in-process simulator.
+keys) — and publishes its estimate and its command.
+
+Run to completion: the Zenoh thread that receives a sample decodes it, feeds the
+:class:`~swarmrt.node.RobotNode` and, when the tick is complete, steps the agent and publishes —
+all under one lock, so the agent code is the same single-threaded code that runs in the
+in-process simulator. Handing each sample to a main thread instead cost a thread wake-up per
+message (~0.1 ms of CPU and of latency on this kind of machine: docs/benchmarks.md); the main
+thread only publishes the counters once a second and retries a rejoin that is still listening.
 
 Lockstep: on ``pose(k)`` the robot waits until every expected in-neighbour's message of tick
 k−1 has arrived, then steps. A neighbour whose liveliness token disappears is no longer
@@ -28,10 +33,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import queue
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from swarmrt import keys, messages
@@ -46,11 +51,12 @@ from swarmrt.runtime.proc import (
     watch_parent,
     zenoh_options,
 )
-from swarmrt.runtime.zconfig import ZenohOptions, open_session
+from swarmrt.runtime.zconfig import ZenohOptions, direct, open_session, report_failure
 from swarmrt.topology import Topology, load_topology
 
 STATS_EVERY_S = 1.0
 LINGER_S = 0.05
+MAIN_WAKE_S = 0.1
 REJOIN_WAIT_S = 1.0
 
 
@@ -65,6 +71,7 @@ class RobotProcess:
         link_filter: LinkFilter | None = None,
         stop: threading.Event | None = None,
         rejoin: bool = False,
+        base_dir: Path | None = None,
     ):
         self.topology = topology
         self.id = robot_id
@@ -77,11 +84,17 @@ class RobotProcess:
         # in-neighbours are every *potential* link (topology switches may bring links in)
         links = FaultyLinks(topology)
         nbrs = links.in_neighbours()[robot_id]
-        self.node = RobotNode(make_agent(spec, topology), robot_id, nbrs, link_filter or links)
+        # a ``file.py:Class`` agent is found relative to the topology file (as in ``sim``)
+        agent = make_agent(spec, topology, base_dir)
+        self.node = RobotNode(agent, robot_id, nbrs, link_filter or links)
         # a restarted robot waits only for in-neighbours it has heard since it joined: one that
         # died before it subscribed (no liveliness event will come) would block it for good
         self.expected: dict[str, bool] = dict.fromkeys(nbrs, not rejoin)
-        self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        # every handler runs under this lock (Zenoh threads and the main thread); reentrant in
+        # case a put ever delivers to this session's own subscribers synchronously
+        self._lock = threading.RLock()
+        self._closing = False
+        self.failures: list[BaseException] = []  # raised in a Zenoh callback: exit 1
         self.counters: dict[str, Any] = {
             "pid": os.getpid(),
             "sent": 0,
@@ -113,21 +126,36 @@ class RobotProcess:
             subs += [keys.estimate(run, j), keys.alive(run, j)]
         return [*subs, keys.control(run)]
 
-    # -- callbacks: enqueue only ---------------------------------------------------------------
+    # -- callbacks: run to completion on the receiving Zenoh thread ------------------------------
 
     def _on_pose(self, sample) -> None:
-        self.q.put(("pose", sample.payload.to_bytes()))
+        data = sample.payload.to_bytes()
+        with self._lock:
+            if not self._closing:
+                self._handle_pose(data)
+                self._try_step()
 
     def _on_estimate(self, sample) -> None:
         ts = sample.timestamp
         lat = None if ts is None else (time.time() - ts.get_time().timestamp()) * 1e3
-        self.q.put(("est", (str(sample.key_expr), sample.payload.to_bytes(), lat)))
+        key, data = str(sample.key_expr), sample.payload.to_bytes()
+        with self._lock:
+            if not self._closing:
+                self._handle_estimate(key, data, lat)
+                self._try_step()
 
     def _on_alive(self, sample) -> None:
-        self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
+        src, kind = keys.last_chunk(str(sample.key_expr)), sample.kind
+        with self._lock:
+            if not self._closing:
+                self._handle_alive(src, kind)
+                self._try_step()  # a neighbour gone may be the one this tick was waiting for
 
     def _on_control(self, sample) -> None:
-        self.q.put(("control", sample.payload.to_bytes()))
+        data = sample.payload.to_bytes()
+        with self._lock:
+            if self._handle_control(data):
+                self.stop.set()
 
     # -- main loop -------------------------------------------------------------------------------
 
@@ -146,20 +174,23 @@ class RobotProcess:
                 print("taking over", flush=True)  # the log tells a spare from a robot
                 self._born = time.monotonic()
             run, rid = self.run_id, self.id
-            subs = []
-            for key in self.subscriptions():
-                if key == keys.pose(run, rid):
-                    subs.append(session.declare_subscriber(key, self._on_pose))
-                elif key == keys.control(run):
-                    subs.append(session.declare_subscriber(key, self._on_control))
-                elif key.endswith("/estimate"):
-                    subs.append(session.declare_subscriber(key, self._on_estimate))
-                else:
-                    subs.append(session.liveliness().declare_subscriber(key, self._on_alive))
+            # publishers first: a sample may be handled (and the agent step) as soon as its
+            # subscriber is declared
             self._pub_est = session.declare_publisher(keys.estimate(run, rid))
             self._pub_cmd = session.declare_publisher(keys.cmd(run, rid))
             self._pub_stats = session.declare_publisher(keys.stats(run, rid))
             self._delete = zenoh.SampleKind.DELETE
+            fail = report_failure(f"robot {rid}", self.stop, self.failures)
+            subs = []
+            for key in self.subscriptions():
+                if key == keys.pose(run, rid):
+                    subs.append(session.declare_subscriber(key, direct(self._on_pose, fail)))
+                elif key == keys.control(run):
+                    subs.append(session.declare_subscriber(key, direct(self._on_control, fail)))
+                elif key.endswith("/estimate"):
+                    subs.append(session.declare_subscriber(key, direct(self._on_estimate, fail)))
+                else:
+                    subs.append(session.liveliness().declare_subscriber(key, direct(self._on_alive, fail)))
             token = session.liveliness().declare_token(keys.alive(run, rid))
             try:
                 self._loop()
@@ -171,30 +202,21 @@ class RobotProcess:
                     s.undeclare()
         finally:
             session.close()
-        return 0
+        return 1 if self.failures else 0
 
     def _loop(self) -> None:
+        """Samples are handled by the Zenoh threads (see the module docstring); this thread
+        publishes the counters and retries a step that waits for time (a rejoin listening)."""
         next_stats = time.monotonic() + STATS_EVERY_S
-        q = self.q
-        while not self.stop.is_set():
-            try:
-                kind, payload = q.get(timeout=0.2)
-            except queue.Empty:
-                kind = ""
-            if kind == "pose":
-                self._handle_pose(payload)
-            elif kind == "est":
-                self._handle_estimate(*payload)
-            elif kind == "alive":
-                self._handle_alive(*payload)
-            elif kind == "control":
-                if self._handle_control(payload):
-                    return
-            self._try_step()
-            now = time.monotonic()
-            if now >= next_stats:
-                self._publish_stats(final=False)
-                next_stats = now + STATS_EVERY_S
+        while not self.stop.wait(MAIN_WAKE_S):
+            with self._lock:
+                self._try_step()
+                now = time.monotonic()
+                if now >= next_stats:
+                    self._publish_stats(final=False)
+                    next_stats = now + STATS_EVERY_S
+        with self._lock:
+            self._closing = True  # samples still arriving are ignored from now on
 
     def _handle_pose(self, payload: bytes) -> None:
         try:
@@ -224,7 +246,10 @@ class RobotProcess:
             self.counters["dropped_bad"] += 1
             return
         if latency_ms is not None:  # every estimate that reached this process, whatever its tick
-            h, total = self._wall_lat.setdefault(src, (Histogram(0.05, 2000.0), [0.0]))
+            lat = self._wall_lat.get(src)
+            if lat is None:
+                lat = self._wall_lat[src] = (Histogram(0.05, 2000.0), [0.0])
+            h, total = lat
             h.add(latency_ms)
             total[0] += latency_ms
         k, last = m["k"], self._est_k.get(src)
@@ -321,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: robot {ns.robot!r} is not in {ns.topology}", file=sys.stderr)
         return 2
     proc = RobotProcess(topo, ns.robot, ns.run_id, zenoh_options(ns), ns.clock, stop=stop,
-                        rejoin=ns.rejoin or ns.standby)
+                        rejoin=ns.rejoin or ns.standby, base_dir=Path(ns.topology).resolve().parent)
     return proc.run(standby=ns.standby)
 
 

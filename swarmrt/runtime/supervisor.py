@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import json
 import os
 import queue
 import sys
@@ -31,7 +30,7 @@ from swarmrt.messages import BadMessage
 from swarmrt.recorder import TIMESERIES
 from swarmrt.run import SUMMARY, build_summary, write_json_atomic
 from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
-from swarmrt.runtime.zconfig import ZenohOptions, open_session
+from swarmrt.runtime.zconfig import ZenohOptions, direct, open_session, report_failure
 from swarmrt.topology import Topology, load_topology
 
 FINAL_STATS_WAIT_S = 1.5
@@ -81,6 +80,16 @@ class SupervisorProcess:
         self.last_k = -1
         self.first_tick_at: float | None = None
         self.last_t = 0.0
+        self._lock = threading.RLock()  # the clock's Zenoh thread and the main thread
+        self._pub_event = None
+        self.failures: list[BaseException] = []  # raised in a Zenoh callback
+
+    def _on_clock(self, sample) -> None:
+        key, data = str(sample.key_expr), sample.payload.to_bytes()
+        with self._lock:
+            self._handle("clock", key, data, sample.kind, None, None)
+            if self.pending_crashes and self._pub_event is not None:
+                self._crash_orders(self._pub_event)
 
     def _on(self, kind: str):
         def cb(sample) -> None:
@@ -95,18 +104,21 @@ class SupervisorProcess:
         session = open_session(self.zopts)
         try:
             run = self.run_id
+            pub_control = session.declare_publisher(keys.control(run))
+            pub_event = self._pub_event = session.declare_publisher(keys.event(run))
             subs = [
                 session.liveliness().declare_subscriber(keys.all_alive(run), self._on("alive"), history=True),
                 session.declare_subscriber(keys.all_stats(run), self._on("stats")),
                 session.declare_subscriber(keys.event(run), self._on("event")),
-                session.declare_subscriber(keys.clock(run), self._on("clock")),
+                # the clock comes every tick: handled on the Zenoh thread, no hand-over
+                session.declare_subscriber(
+                    keys.clock(run), direct(self._on_clock, report_failure(
+                        "supervisor", self.stop, self.failures))),
             ]
             topo_json = json.dumps(self.topology.model_dump(mode="json"))
             # monitors ask for the topology as run (after --set and --fault)
             subs.append(session.declare_queryable(
                 keys.topology(run), lambda q: q.reply(keys.topology(run), topo_json)))
-            pub_control = session.declare_publisher(keys.control(run))
-            pub_event = session.declare_publisher(keys.event(run))
             token = session.liveliness().declare_token(keys.alive(run, "supervisor"))
             end: dict[str, Any] | None = None
             try:
@@ -202,9 +214,8 @@ class SupervisorProcess:
                 kind, (key, payload, sk) = self.q.get(timeout=0.2)
             except queue.Empty:
                 continue
-            end = self._handle(kind, key, payload, sk, delete, pub_event)
-            if kind == "clock" and self.pending_crashes:
-                self._crash_orders(pub_event)
+            with self._lock:
+                end = self._handle(kind, key, payload, sk, delete, pub_event)
             if end is not None:
                 self.end_at = time.perf_counter()
                 return end
@@ -222,7 +233,8 @@ class SupervisorProcess:
                 kind, (key, payload, sk) = self.q.get(timeout=0.05)
             except queue.Empty:
                 continue
-            self._handle(kind, key, payload, sk, delete, None)
+            with self._lock:
+                self._handle(kind, key, payload, sk, delete, None)
 
     def _link_counters(self):
         """Every robot's incoming-link counters, summed over its process instances (a crashed

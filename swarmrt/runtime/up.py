@@ -385,7 +385,10 @@ class Launcher:
             if gone is not None and sample.kind == zenoh.SampleKind.DELETE:
                 gone.set()
 
-        subs = [session.declare_subscriber(keys.clock(self.run_id), on_clock),
+        from swarmrt.runtime.zconfig import direct
+
+        # the clock comes every tick: read on the Zenoh thread, no hand-over to a Python thread
+        subs = [session.declare_subscriber(keys.clock(self.run_id), direct(on_clock)),
                 session.declare_subscriber(keys.event(self.run_id), on_event),
                 session.liveliness().declare_subscriber(keys.all_alive(self.run_id), on_alive)]
         return session, subs

@@ -219,5 +219,41 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
     return conf
 
 
+def direct(callback, on_error=None):
+    """``callback`` run on the Zenoh thread that received the sample, not handed to a Python
+    thread of its own (zenoh-python's default): one thread wake-up less per message. The
+    callback holds up that Zenoh thread while it runs.
+
+    An exception escaping ``callback`` would only be printed by zenoh-python and the process
+    would go on without the work it did: ``on_error(exc)`` is called instead (hosts stop and
+    exit non-zero, as they would if their main thread had raised)."""
+    if on_error is None:
+        return zenoh.handlers.Callback(callback, indirect=False)
+
+    def guarded(sample) -> None:
+        try:
+            callback(sample)
+        except Exception as exc:  # noqa: BLE001 — reported by on_error, never swallowed
+            on_error(exc)
+
+    return zenoh.handlers.Callback(guarded, indirect=False)
+
+
+def report_failure(who: str, stop, failures: list):
+    """An ``on_error`` for :func:`direct`: print the traceback once, remember it, set ``stop``."""
+    import sys
+    import traceback
+
+    def on_error(exc: BaseException) -> None:
+        if not failures:
+            print(f"{who}: error in a Zenoh callback:", file=sys.stderr)
+            traceback.print_exception(exc, file=sys.stderr)
+            sys.stderr.flush()
+        failures.append(exc)
+        stop.set()
+
+    return on_error
+
+
 def open_session(opts: ZenohOptions) -> zenoh.Session:
     return zenoh.open(build_config(opts))
