@@ -2,8 +2,9 @@
 
 Lockstep (default): publish every robot's pose of tick k, wait until every expected robot has
 sent its command of tick k, record the row, integrate, go on — deterministic and as fast as the
-swarm answers. Real time: tick on wall time at 1/dt; a command of tick k that has not arrived
-when tick k+1 is due is a *deadline miss*, and the plant holds the robot's last command.
+swarm answers. Real time: tick on wall time at 1/dt, from the moment every robot has answered
+tick 0; a command of tick k that has not arrived when tick k+1 is due is a *deadline miss*, and
+the plant holds the robot's last command.
 
 Expected robots: all of them at the start (the plant waits for every robot's liveliness token
 before tick 0, up to ``--start-timeout`` seconds, then fails naming who is missing); a robot whose
@@ -284,7 +285,9 @@ class PlantProcess:
     def _run_realtime(self, recorder: Recorder) -> bool:
         """Tick k is due at start + k·dt. At that moment the commands of tick k−1 that arrived
         are applied (a robot whose command did not arrive is a deadline miss and keeps its last
-        command), row k−1 is recorded, the plant integrates and publishes the poses of tick k."""
+        command), row k−1 is recorded, the plant integrates and publishes the poses of tick k.
+        ``start`` is the moment every expected robot has answered tick 0 (at most
+        ``start_timeout`` s after tick 0 went out): the first answer is a start-up, not a tick."""
         dt, ticks = self.topology.sim.dt, self.topology.ticks
         start = time.perf_counter() + 0.05
         last_stats = time.monotonic()
@@ -324,11 +327,23 @@ class PlantProcess:
             prev_poses = dict(self.plant.poses)
             sent_at = time.perf_counter()
             self._publish_tick(k, k * dt)
+            if k == 0:
+                # the clock starts once every robot has answered tick 0: a robot's first answer
+                # also sets up its routes and warms its code (15 of 16 robots missed it, here)
+                self._await_first_commands(latest, arrived_k, sent_at)
+                start = time.perf_counter()
             now_m = time.monotonic()
             if now_m - last_stats > 1.0:
                 self._publish_stats(final=False, complete=False)
                 last_stats = now_m
         return True
+
+    def _await_first_commands(self, latest, arrived_k: dict[str, int], sent_at: float) -> None:
+        deadline = time.monotonic() + self.start_timeout
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            if all(arrived_k.get(rid, -1) >= 0 for rid in self.expected):
+                return
+            self._drain_realtime(0.01, latest, arrived_k, sent_at, 0)
 
     def _drain_realtime(
         self, timeout: float, latest, arrived_k: dict[str, int], sent_at: float, newest: int
