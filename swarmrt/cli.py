@@ -274,6 +274,10 @@ def up(
     connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable); default: a private router on a free loopback port")] = None,
     listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable)")] = None,
     zenoh_config: Annotated[Path | None, typer.Option(help="Zenoh JSON5 config file used as the base")] = None,
+    zmode: Annotated[str, typer.Option(help=(
+        "client: every process talks through the run's router (default); peer: robots, plant "
+        "and supervisor exchange samples directly (found through the router) — faster for "
+        "small swarms, slower from ~16 robots (docs/benchmarks.md)"))] = "client",
     start_timeout: Annotated[float, typer.Option(help="Seconds the plant waits for every robot at the start")] = 30.0,
     secure: Annotated[Path | None, typer.Option(
         help="Closed swarm: certificates of `swarmrt certs DIR` (mutual TLS + access control)",
@@ -306,6 +310,11 @@ def up(
             raise fail(str(exc)) from None
     if zenoh_config is not None and not zenoh_config.is_file():
         raise fail(f"--zenoh-config {zenoh_config}: file not found")
+    if zmode not in ("client", "peer"):
+        raise fail(f"--zmode {zmode!r}: use client or peer")
+    if zmode == "peer" and (secure is not None or connect or zenoh_config is not None):
+        raise fail("--zmode peer is for the run's own router: drop --secure/--connect/"
+                   "--zenoh-config (peers would bypass the router's access control)")
     if secure is not None:
         secure = _check_secure_dir(secure, topo)
         if connect or zenoh_config is not None:
@@ -319,6 +328,7 @@ def up(
         clock=clock,
         run_id=run_id,
         zenoh=ZenohOptions(connect=tuple(connect or ()), listen=tuple(listen or ()), config_file=zenoh_config),
+        peers=zmode == "peer",
         start_timeout=start_timeout,
         overrides=tuple(overrides),
         faults=tuple(fault or ()),

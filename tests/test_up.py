@@ -185,6 +185,17 @@ def test_robot_death_is_reported(tmp_path):
             up.kill()
 
 
+def test_peer_mode_equals_sim(tmp_path):
+    """--zmode peer: robots, plant and supervisor exchange samples directly — same run."""
+    ov = ["sim.duration=5"]
+    topo, res = _up(TRIANGLE, tmp_path / "up", ov, peers=True, run_id=f"t-peer-{os.getpid()}")
+    assert res.error is None, res.error
+    assert res.summary["complete"] is True
+    run_sim(topo, tmp_path / "sim")
+    assert (tmp_path / "up" / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()
+    assert not run_processes(res.run_id)
+
+
 def test_an_agent_that_raises_ends_its_robot_and_the_run(tmp_path):
     """The agent steps on a Zenoh thread (run to completion): an exception there must not be
     swallowed by zenoh-python — the robot prints the traceback, exits 1, and up reports it."""

@@ -115,6 +115,17 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
                  "robot USS MB (median, private)",
                  "lockstep CPU ms/tick: total (robots, plant, router, supervisor)",
                  "sim time × runs"], rows))
+    peer = r.get("lockstep_peer", {})
+    if peer:
+        rows = [[k, _f(lock.get(k, {}).get("rtf"), ".2f", "×"), _f(e.get("rtf"), ".2f", "×"),
+                 _f(e["rtf"] / lock[k]["rtf"] if e.get("rtf") and lock.get(k, {}).get("rtf")
+                    else None, ".2f"),
+                 _cpu(lock.get(k, {}).get("cpu_ms_per_tick")), _cpu(e.get("cpu_ms_per_tick"))]
+                for k, e in sorted(peer.items(), key=lambda kv: int(kv[0]))]
+        out.append(("Lockstep through the router (default) vs --zmode peer",
+                    ["N", "client RTF", "peer RTF", "peer / client",
+                     "client CPU ms/tick: total (robots, plant, router, supervisor)",
+                     "peer CPU ms/tick: total (robots, plant, router, supervisor)"], rows))
     rt = r.get("realtime", {})
     rows = [[k, _f(None if e.get("deadline_miss_rate") is None else 100 * e["deadline_miss_rate"],
                    ".3f", " %"), _f(e.get("deadline_misses"), "d"),

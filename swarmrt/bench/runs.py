@@ -218,7 +218,7 @@ class UpRun:
         return float(self.summary["real_time_factor"])
 
 
-def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
+def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep", peers: bool = False) -> UpRun:
     """``swarmrt up`` of the scenario file ``path`` (its own duration), with peak RSS sampled.
 
     No progress subscriber is opened (it would receive every clock message and load the machine):
@@ -233,7 +233,7 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep") -> UpRun:
         watch.unlink()
     t0 = time.perf_counter()
     with PeakMemory(watch=watch, last_tick=topo.ticks) as mem:
-        result = run_up(topo, path, run_dir, UpOptions(clock=clock))
+        result = run_up(topo, path, run_dir, UpOptions(clock=clock, peers=peers))
     total = time.perf_counter() - t0
     if result.error is not None or result.summary is None:
         raise RuntimeError(f"swarmrt up {path.name} ({clock}) failed: {result.error}")

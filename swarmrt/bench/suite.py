@@ -38,6 +38,7 @@ DEFAULT_ROBOTS = (4, 16, 64, 128)
 REALTIME_MAX_ROBOTS = 64
 DT = 0.01
 PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency"})
+PEER_MAX_N = 16  # lockstep is also run with --zmode peer up to this many robots
 
 
 @dataclass
@@ -231,6 +232,15 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
             ups = _repeat(lambda i, p=path, n=n: runs.run_up_timed(
                 p, work / "lockstep" / f"{n}-{i}"), reps, log, errors)
             out["lockstep"][str(n)] = runs.lockstep_entry(ups) if ups else _failed(errors)
+        # the same runs with --zmode peer (one hop, no router), for the small swarms it suits
+        out["lockstep_peer"] = {}
+        for n in [n for n in cfg.robots if n <= PEER_MAX_N] if "lockstep" in parts else []:
+            path = scenarios.write_swarm(work / "lockstep", n, cfg.lockstep_duration(n), DT)
+            reps = cfg.lockstep_repeats(n)
+            log(f"lockstep, peers: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}")
+            ups = _repeat(lambda i, p=path, n=n: runs.run_up_timed(
+                p, work / "lockstep-peer" / f"{n}-{i}", peers=True), reps, log, errors)
+            out["lockstep_peer"][str(n)] = runs.lockstep_entry(ups) if ups else _failed(errors)
         out["ratio"] = {k: out["lockstep"][k]["rtf"] / out["inprocess"][k]["rtf"]
                         for k in out["lockstep"]
                         if out["lockstep"][k].get("rtf") and out["inprocess"].get(k, {}).get("rtf")}

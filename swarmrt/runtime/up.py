@@ -56,6 +56,9 @@ class UpOptions:
     monitor: str | None = None  # a Rerun monitor: save | spawn | web | connect=URL
     monitor_every: int = 1
     secure_dir: Path | None = None  # closed swarm: certificates of `swarmrt certs` (mTLS + ACL)
+    # robots, plant and supervisor as Zenoh peers: they find each other through the run's router
+    # (gossip) and then exchange samples directly, one hop instead of two
+    peers: bool = False
 
 
 @dataclass
@@ -170,6 +173,11 @@ class Launcher:
             # each child picks its own certificate from secure_dir by its role
             z = ZenohOptions(mode="client", connect=(endpoint,), lease_ms=z.lease_ms,
                              secure_dir=secure, identity="monitor" if secure else None)
+        monitor = z  # the monitor (`swarmrt monitor`) is always a client of the router
+        if self.opts.peers:
+            if secure is not None:
+                raise UpError("peers bypass the router's access control: no peers with --secure")
+            z = z.with_mode("peer")  # each listens on a free loopback port (zconfig)
         clock = ["--clock", self.opts.clock]
         run_dir = ["--run-dir", str(self.run_dir)]
         self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",
@@ -181,7 +189,7 @@ class Launcher:
         for rid in self._spare_budget:
             self._spawn_spare(rid)
         if self.opts.monitor:
-            self._start_monitor(z)
+            self._start_monitor(monitor)
         self._spawn("plant", "plant", "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
                     + ["--start-timeout", str(self.opts.start_timeout)])

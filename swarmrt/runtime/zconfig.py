@@ -177,6 +177,9 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
     elif opts.mode in ("peer", "router") and opts.config_file is None:
         # the default peer listen tcp/[::]:0 binds every interface: keep it on loopback
         _set(conf, "listen/endpoints", [LOOPBACK_ANY_PORT])
+    if opts.mode == "peer" and opts.config_file is None:
+        # peers find each other through the endpoints they connect to (multicast stays off)
+        _set(conf, "scouting/gossip/enabled", True)
     if opts.mode == "client":
         _set(conf, "scouting/gossip/enabled", False)
         if opts.connect_timeout_s > 0:
