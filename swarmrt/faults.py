@@ -72,7 +72,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-import numpy as np
 from pydantic import (
     BaseModel,
     BeforeValidator,
@@ -86,6 +85,8 @@ from pydantic import (
 from swarmrt.control import graph as graphs
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from swarmrt.topology import Topology
 
 Edge = tuple[str, str]
@@ -833,5 +834,7 @@ def rng_for(seed: int, *labels: str | int) -> np.random.Generator:
     Two processes asking for the same (seed, labels) draw the same numbers, whatever else either
     of them drew before: every stream is its own key, nothing depends on call order.
     """
+    import numpy as np  # only seeded runs need it (a robot process without faults never does)
+
     ss = np.random.SeedSequence([seed & 0xFFFFFFFF, seed >> 32, *stable_key(*labels)])
     return np.random.Generator(np.random.Philox(ss))

@@ -40,8 +40,6 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from swarmrt.control import graph as graphs
 from swarmrt.faults import (
     DelayFault,
@@ -56,6 +54,8 @@ from swarmrt.faults import (
 from swarmrt.node import LINK_ABSENT, LINK_DOWN, LINK_UP, LinkCounters
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from swarmrt.topology import Topology
 
 DELAY_ROUNDING = "ceil(ms / (1000·dt)) ticks; a message published at tick k is usable at k+1+that"
@@ -134,30 +134,43 @@ class FaultyLinks:
             t = self._tables[e] = self._build(e)
         return t
 
-    def _state(self, e: Edge) -> np.ndarray:
+    def _state(self, e: Edge) -> list[int]:
         T = self.ticks
-        state = np.empty(T + 1, dtype=np.int8)
         changes = [k for k in self.timeline.change_ticks() if k <= T]
         bounds = [*changes, T + 1]
-        state[: bounds[0]] = LINK_UP if e in self.timeline.switches[0].edges else LINK_ABSENT
+        first = LINK_UP if e in self.timeline.switches[0].edges else LINK_ABSENT
+        state = [first] * bounds[0]
         for a, b in itertools.pairwise(bounds):
             existing, down = self.timeline.state_at(a)
-            state[a:b] = LINK_ABSENT if e not in existing else (LINK_DOWN if e in down else LINK_UP)
+            now = LINK_ABSENT if e not in existing else (LINK_DOWN if e in down else LINK_UP)
+            state += [now] * (b - a)
         return state
 
     def _build(self, e: Edge) -> LinkTable:
+        state = self._state(e)
+        faults = [(idx, f) for idx, f in self._faults if e in select_links(f.links, self.edges)]
+        if not faults:
+            # no random fault on this link: a message published at k (−1…T) is usable at k + 1
+            # while the link is up at max(k, 0), dropped otherwise (what the general path below
+            # computes, without numpy: robot processes of fault-free runs never import it)
+            deliver = [k + 1 if state[max(k, 0)] == LINK_UP else -1
+                       for k in range(-1, self.ticks + 1)]
+            return LinkTable(state=state, deliver=deliver)
+        return self._build_faulty(e, state, faults)
+
+    def _build_faulty(self, e: Edge, state_list: list[int], faults) -> LinkTable:
+        import numpy as np
+
         src, dst = e
         T, dt = self.ticks, self.dt
         n = T + 2
         kk = np.arange(-1, T + 1, dtype=np.int64)  # publish ticks −1…T
         keff = np.maximum(kk, 0)  # the initial message belongs to t = 0
-        state = self._state(e)
+        state = np.asarray(state_list, dtype=np.int8)
         drop = state[keff] != LINK_UP
         delay_ms = np.zeros(n)
         unordered = np.zeros(n, dtype=bool)
-        for idx, f in self._faults:
-            if e not in select_links(f.links, self.edges):
-                continue
+        for idx, f in faults:
             k0 = tick_of(f.start, dt)
             k1 = T + 1 if f.end is None else tick_of(f.end, dt)
             win = (keff >= k0) & (keff < k1)
@@ -183,7 +196,7 @@ class FaultyLinks:
         before = np.concatenate(([-1], running[:-1]))
         deliver = np.where(unordered, raw, np.maximum(raw, before))
         deliver[drop] = -1
-        return LinkTable(state=state.tolist(), deliver=deliver.tolist())
+        return LinkTable(state=state_list, deliver=deliver.tolist())
 
 
 def _gilbert_elliott(
@@ -194,6 +207,8 @@ def _gilbert_elliott(
     Message i is lost when ``v[i] <`` the loss probability of the current state (``lg`` good,
     ``lb`` bad); then the state moves good→bad when ``u[i] < p_gb``, bad→good when ``u[i] < p_bg``.
     """
+    import numpy as np
+
     lost = np.zeros(len(u), dtype=bool)
     bad = False
     for i in idx.tolist():

@@ -185,6 +185,23 @@ def test_robot_death_is_reported(tmp_path):
             up.kill()
 
 
+def test_a_fault_free_robot_process_does_not_load_numpy():
+    """numpy is ~11 MB of a robot's RSS (issue 7: ≤ 60 MB); only seeded link faults need it."""
+    code = (
+        "import sys\n"
+        "from swarmrt.runtime.robot import RobotProcess\n"
+        "from swarmrt.runtime.zconfig import ZenohOptions\n"
+        "from swarmrt.topology import load_topology\n"
+        f"t = load_topology({str(TRIANGLE)!r})\n"
+        "r = RobotProcess(t, 'R1', 'x', ZenohOptions())\n"
+        "r.node.filter.table('R0', 'R1')\n"
+        "print('numpy' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
 def test_peer_mode_equals_sim(tmp_path):
     """--zmode peer: robots, plant and supervisor exchange samples directly — same run."""
     ov = ["sim.duration=5"]

@@ -14,8 +14,10 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 Edge = tuple[str, str]
 
@@ -56,6 +58,8 @@ def h_matrix(leader: str, followers: Sequence[str], edges: Iterable[Edge]) -> np
     """``H = L + diag(a)`` over the followers (eq. 15): L the in-degree Laplacian."""
     idx = {f: n for n, f in enumerate(followers)}
     n = len(followers)
+    import numpy as np  # kept out of robot processes, which never need H
+
     adj = np.zeros((n, n))
     pin = np.zeros(n)
     for src, dst in edges:
@@ -73,4 +77,6 @@ def h_is_nonsingular_m_matrix(h: np.ndarray, tol: float = 1e-9) -> bool:
     """True when every eigenvalue of ``H`` has a positive real part (Assumption 2)."""
     if h.size == 0:
         return True
+    import numpy as np
+
     return bool(np.all(np.linalg.eigvals(h).real > tol))

@@ -236,7 +236,7 @@ def direct(callback, on_error=None):
     def guarded(sample) -> None:
         try:
             callback(sample)
-        except Exception as exc:  # noqa: BLE001 — reported by on_error, never swallowed
+        except Exception as exc:  # reported by on_error, never swallowed
             on_error(exc)
 
     return zenoh.handlers.Callback(guarded, indirect=False)
