@@ -372,7 +372,11 @@ class Launcher:
         from swarmrt import keys, messages
         from swarmrt.runtime.zconfig import open_session
 
-        session = open_session(zopts)
+        try:
+            session = open_session(zopts)
+        except zenoh.ZError as exc:  # e.g. the router not answering in time on a loaded machine
+            raise UpError(f"cannot open a Zenoh session to the run ({', '.join(zopts.connect)}): "
+                          f"{exc}") from None
 
         def on_clock(sample) -> None:
             try:
