@@ -633,7 +633,7 @@ def bench(
     realtime_robots: Annotated[str | None, typer.Option(
         help="Robot counts of the real-time runs (default: those of --robots ≤ 64)")] = None,
     alternatives: Annotated[bool, typer.Option(
-        help="Also ZeroMQ and Cyclone DDS when installed (pip install 'swarmrt[bench]')")] = True,
+        help="Also ZeroMQ and Cyclone DDS when installed (pip install 'swarmrt\\[bench]')")] = True,
     sim_targets: Annotated[bool, typer.Option(
         help="Also time 100 robots × 60 s and a 100-run sweep on 2 workers (in-process)")] = False,
     triangle: Annotated[Path, typer.Option(
