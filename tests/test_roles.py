@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -100,16 +101,19 @@ def test_hand_composed_swarm_equals_up(tmp_path, roles):
     roles.start("router", "router", "--listen", endpoint)
     roles.wait_for("router", "router ready")
     roles.start("plant", "plant", *common, "--run-dir", str(out), "--start-timeout", "60")
-    roles.start("supervisor", "supervisor", *common, "--run-dir", str(out))
     for rid in ("R1", "R2"):
         roles.start(rid, "agent", *common, "--robot", rid)
     time.sleep(2.0)  # the plant is waiting for R3 by now
     assert not (out / "timeseries.csv").exists(), "the plant started without R3"
     roles.start("R3", "agent", *common, "--robot", "R3")
+    time.sleep(2.0)  # ... and for the supervisor, which would miss the clock and run_end
+    assert not (out / "timeseries.csv").exists(), "the plant started without the supervisor"
+    roles.start("supervisor", "supervisor", *common, "--run-dir", str(out))
     for name in ("plant", "supervisor", "R0", "R1", "R2", "R3"):
         rc = roles.procs[name].wait(timeout=90)
         assert rc == 0, f"{name} exited with {rc}:\n{roles.log(name)}"
-    assert (out / "summary.json").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is True and summary["real_time_factor"] > 0
 
     ov = f"sim.duration={DURATION}"
     topo = load_topology(TRIANGLE, [ov])
@@ -118,6 +122,23 @@ def test_hand_composed_swarm_equals_up(tmp_path, roles):
     hand, up = out / "timeseries.csv", tmp_path / "up" / "timeseries.csv"
     assert hand.read_bytes() == up.read_bytes()
     assert not run_processes(run_id) and not run_processes(res.run_id)
+
+
+def test_missing_supervisor_fails_naming_it(tmp_path, roles):
+    run_id = f"t-nosup-{os.getpid()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    common = _common(run_id, endpoint)
+    roles.start("router", "router", "--listen", endpoint)
+    roles.wait_for("router", "router ready")
+    for rid in ("R0", "R1", "R2", "R3"):
+        roles.start(rid, "agent", *common, "--robot", rid)
+    plant = roles.start("plant", "plant", *common, "--run-dir", str(tmp_path / "run"),
+                        "--start-timeout", "2")
+    rc = plant.wait(timeout=30)
+    log = roles.log("plant")
+    assert rc == 3, log
+    assert "no supervisor after 2 s" in log and "swarmrt supervisor" in log, log
+    assert not (tmp_path / "run" / "timeseries.csv").exists()
 
 
 def test_missing_robot_fails_naming_it(tmp_path, roles):

@@ -7,7 +7,8 @@ tick 0; a command of tick k that has not arrived when tick k+1 is due is a *dead
 the plant holds the robot's last command.
 
 Expected robots: all of them at the start (the plant waits for every robot's liveliness token
-before tick 0, up to ``--start-timeout`` seconds, then fails naming who is missing); a robot whose
+and the supervisor's before tick 0, up to ``--start-timeout`` seconds, then fails naming who is
+missing); a robot whose
 token disappears is no longer waited for and its command becomes (0, 0) (a motor watchdog); a
 robot that sends a command again is expected again from then on.
 
@@ -39,6 +40,7 @@ from swarmrt.runtime.zconfig import ZenohOptions, direct, open_session, report_f
 from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
+SUPERVISOR = "supervisor"  # its liveliness token's name (keys.alive(run, "supervisor"))
 
 
 class PlantProcess:
@@ -65,6 +67,7 @@ class PlantProcess:
         self.plant = Plant(topology)
         self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
+        self.supervisor_up = False
         self.expected: set[str] = set()
         self.counters: dict[str, Any] = {
             "pid": os.getpid(),
@@ -152,6 +155,9 @@ class PlantProcess:
         )
 
     def _handle_alive(self, rid: str, kind) -> None:
+        if rid == SUPERVISOR:
+            self.supervisor_up = kind != self._delete
+            return
         if rid not in self.plant.poses:
             return
         if kind == self._delete:
@@ -164,14 +170,25 @@ class PlantProcess:
     def _wait_for_robots(self) -> bool:
         deadline = time.monotonic() + self.start_timeout
         while not self.stop.is_set():
+            # the supervisor too: it declares its token after its subscriptions, so from then on
+            # it hears the clock (the run's wall time) and run_end (the summary). A supervisor
+            # slower to start than the robots missed both and waited for ever (short runs).
             missing = [r for r in self.ids if r not in self.alive]
+            missing += [] if self.supervisor_up else [SUPERVISOR]
             if not missing:
                 self.expected = set(self.ids)
                 return True
             if time.monotonic() > deadline:
-                msg = (f"plant: no robot process for {', '.join(missing)} after "
+                robots = [r for r in missing if r != SUPERVISOR]
+                msg = (f"plant: no robot process for {', '.join(robots)} after "
                        f"{self.start_timeout:g} s (run {self.run_id}); start them with "
-                       f"`swarmrt agent {self.topology.name} --robot ID --run-id {self.run_id}`")
+                       f"`swarmrt agent {self.topology.name} --robot ID --run-id {self.run_id}`"
+                       if robots else
+                       f"plant: no supervisor after {self.start_timeout:g} s (run {self.run_id}); "
+                       f"start it with `swarmrt supervisor {self.topology.name} --run-id "
+                       f"{self.run_id} --run-dir DIR`")
+                if robots and SUPERVISOR in missing:
+                    msg += " (and no supervisor either)"
                 print(msg, file=sys.stderr, flush=True)
                 self._event("start_timeout", detail={"missing": missing})
                 return False

@@ -106,6 +106,8 @@ class Launcher:
         # robot → set when its liveliness token is reported gone (see _carry_out_orders)
         self.token_gone = {rid: threading.Event() for rid in topology.robot_ids}
         self._zopts: ZenohOptions | None = None
+        self._clock_t = [0.0]  # sim time of the newest clock message (progress)
+        self._bus: tuple[Any, list] | None = None  # this process's own session and subscribers
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
     # -- spawning ------------------------------------------------------------------------------
@@ -190,6 +192,9 @@ class Launcher:
             self._spawn_spare(rid)
         if self.opts.monitor:
             self._start_monitor(monitor)
+        # this process's session listens before the plant can tick: a crash order at t = 0.1 s
+        # must not go out before anyone carries it out
+        self._bus = self._bus_session(z, self._clock_t)
         self._spawn("plant", "plant", "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
                     + ["--start-timeout", str(self.opts.start_timeout)])
@@ -325,8 +330,9 @@ class Launcher:
         error: str | None = None
         restarts: list[tuple[float, str]] = []
         stopping_since: float | None = None
-        clock_t = [0.0]
-        session, subs = self._bus_session(session_opts, clock_t)
+        clock_t = self._clock_t
+        session, subs = self._bus if self._bus is not None else self._bus_session(session_opts, clock_t)
+        self._bus = None
         try:
             while True:
                 if sup.proc.poll() is not None:
@@ -407,6 +413,12 @@ class Launcher:
 
     def shutdown(self) -> None:
         """Stop every child still running: SIGTERM, a grace period, then SIGKILL to the group."""
+        if self._bus is not None:  # start() opened it, watch() never ran
+            session, subs = self._bus
+            self._bus = None
+            for sub in subs:
+                sub.undeclare()
+            session.close()
         mon = self.children.get("monitor")
         if mon is not None:
             try:  # it ends by itself after the last tick; give it a moment to flush the recording
