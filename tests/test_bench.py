@@ -6,8 +6,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 import uuid
 
 import psutil
@@ -98,3 +100,34 @@ def test_bench_quick_writes_every_required_key(tmp_path):
     text = md.read_text()
     assert "hand-written text stays" in text and MD_BEGIN in text and MD_END in text
     assert "| 4 |" in text
+    assert _number(r["lockstep_peer"]["4"]["rtf"])  # --zmode peer beside the router
+
+
+@pytest.mark.processes
+def test_ctrl_c_stops_the_whole_bench(tmp_path):
+    """SIGINT during a `swarmrt up` run ends the bench (exit 130), not only that run, and leaves
+    no process behind."""
+    token = uuid.uuid4().hex
+    env = dict(os.environ, **{MARK: token})
+    cmd = [sys.executable, "-m", "swarmrt.cli", "bench", "--robots", "4", "--only", "lockstep",
+           "--json", str(tmp_path / "bench.json")]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=tmp_path, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120  # until the first swarm's plant is running
+        while time.monotonic() < deadline and not any(
+                "swarmrt.runtime.plant" in " ".join(p.cmdline()) for p in _marked(token)):
+            time.sleep(0.1)
+        time.sleep(1.0)
+        os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 130, err[-2000:]
+        assert "lockstep, peers" not in err and "robots, 10 s × 3" in err, err[-2000:]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        left = _marked(token)
+        kill_all([p.pid for p in left])
+    assert not left, f"processes outlived swarmrt bench: {[p.cmdline() for p in left]}"
+    assert not (tmp_path / "bench.json").exists()

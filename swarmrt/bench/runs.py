@@ -235,6 +235,8 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep", peers: bool
     with PeakMemory(watch=watch, last_tick=topo.ticks) as mem:
         result = run_up(topo, path, run_dir, UpOptions(clock=clock, peers=peers))
     total = time.perf_counter() - t0
+    if result.error == "interrupted":  # run_up took the Ctrl-C / SIGTERM: stop the whole bench
+        raise KeyboardInterrupt
     if result.error is not None or result.summary is None:
         raise RuntimeError(f"swarmrt up {path.name} ({clock}) failed: {result.error}")
     if not result.summary.get("real_time_factor"):
