@@ -16,8 +16,12 @@ a Zenoh client of the router's address. The plant is started last, once every ro
   namespace), R3 on Zenoh's UDP transport: swarmrt's measured drop fraction of link R2->R3
   (1 − estimates that reached R3 / estimates R2 published) is 0.30 ± 0.05, as is the one of the same
   fault injected by swarmrt's own fault injector (`loss links=R2->R3 rate=0.3`);
-* the same loss with R3 on TCP: nothing is lost (TCP retransmits), the loss becomes latency —
-  R2->R3's wall-clock latency (robot stats ``wall_latency_ms``) grows;
+* the same loss with R3 on TCP: the loss becomes latency — R2->R3's wall-clock latency (robot
+  stats ``wall_latency_ms``) grows by hundreds of ms (retransmissions). Whether messages are also
+  lost is not fixed: when a retransmission stall fills the router's queue towards R3, Zenoh drops
+  (its default congestion control for publications). Eight runs of this test gave drop fractions
+  0 (five times), 0.22, 0.40 and 0.69 (the last in CI), with the code before and after the
+  run-to-completion change alike, so the test reports the drop and does not bound it;
 * a userspace relay (tests/netrelay.py) delaying R3's TCP link by 100 ms each way: R2->R3's
   measured latency is 100 ms (+ the undelayed baseline), within RELAY_TOL_MS.
 """
@@ -272,8 +276,10 @@ def test_tcp_loss_becomes_latency(lab, tmp_path, realtime_baseline):
     _, base = _link(realtime_baseline)
     print(f"TCP, {LOSS_PERCENT} % input loss: drop {drop:.4f}; latency R2->R3 {_fmt(lat)}; "
           f"without loss {_fmt(base)}")
-    assert drop <= 0.01, drop  # TCP retransmits: nothing is lost …
-    assert lat["mean"] > base["mean"] + 5.0 and lat["p99"] > 100.0, (lat, base)  # … it is late
+    # TCP retransmits: what arrives is late (what Zenoh drops when a stall fills the router's
+    # queue varies from run to run, 0 to 0.69 seen: reported above, not bounded)
+    assert lat["n"] > 0
+    assert lat["mean"] > base["mean"] + 5.0 and lat["p99"] > 100.0, (lat, base)
 
 
 def test_relay_delay_is_measured_as_latency(lab, tmp_path, realtime_baseline):
