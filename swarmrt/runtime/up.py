@@ -107,6 +107,7 @@ class Launcher:
         self.token_gone = {rid: threading.Event() for rid in topology.robot_ids}
         self._zopts: ZenohOptions | None = None
         self._clock_t = [0.0]  # sim time of the newest clock message (progress)
+        self.show_progress = False  # run_up sets it: subscribe to the clock for a progress display
         self._bus: tuple[Any, list] | None = None  # this process's own session and subscribers
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
@@ -405,10 +406,12 @@ class Launcher:
 
         from swarmrt.runtime.zconfig import direct
 
-        # the clock comes every tick: read on the Zenoh thread, no hand-over to a Python thread
-        subs = [session.declare_subscriber(keys.clock(self.run_id), direct(on_clock)),
-                session.declare_subscriber(keys.event(self.run_id), on_event),
+        subs = [session.declare_subscriber(keys.event(self.run_id), on_event),
                 session.liveliness().declare_subscriber(keys.all_alive(self.run_id), on_alive)]
+        if self.show_progress:
+            # the clock comes every tick (a delivery per tick, ~0.1 ms of CPU here): only for a
+            # progress display, read on the Zenoh thread, no hand-over to a Python thread
+            subs.append(session.declare_subscriber(keys.clock(self.run_id), direct(on_clock)))
         return session, subs
 
     def shutdown(self) -> None:
@@ -472,6 +475,7 @@ def run_up(
     """Run ``topology`` as separate processes and wait for the summary."""
     opts = opts or UpOptions()
     launcher = Launcher(topology, topology_path, run_dir, opts)
+    launcher.show_progress = progress is not None
     write_run_start(run_dir, topology, topology_path, mode="up", clock=opts.clock,
                     overrides=opts.overrides, run_id=launcher.run_id)
     previous = {}
