@@ -128,28 +128,24 @@ class RobotProcess:
 
     # -- callbacks: run to completion on the receiving Zenoh thread ------------------------------
 
-    def _on_pose(self, sample) -> None:
-        data = sample.payload.to_bytes()
+    def _deliver(self, handle, *args) -> None:
+        """Handle one sample and step if the tick is now complete (a pose, the last estimate
+        awaited, or the token of the neighbour it was waiting for going away)."""
         with self._lock:
             if not self._closing:
-                self._handle_pose(data)
+                handle(*args)
                 self._try_step()
+
+    def _on_pose(self, sample) -> None:
+        self._deliver(self._handle_pose, sample.payload.to_bytes())
 
     def _on_estimate(self, sample) -> None:
         ts = sample.timestamp
         lat = None if ts is None else (time.time() - ts.get_time().timestamp()) * 1e3
-        key, data = str(sample.key_expr), sample.payload.to_bytes()
-        with self._lock:
-            if not self._closing:
-                self._handle_estimate(key, data, lat)
-                self._try_step()
+        self._deliver(self._handle_estimate, str(sample.key_expr), sample.payload.to_bytes(), lat)
 
     def _on_alive(self, sample) -> None:
-        src, kind = keys.last_chunk(str(sample.key_expr)), sample.kind
-        with self._lock:
-            if not self._closing:
-                self._handle_alive(src, kind)
-                self._try_step()  # a neighbour gone may be the one this tick was waiting for
+        self._deliver(self._handle_alive, keys.last_chunk(str(sample.key_expr)), sample.kind)
 
     def _on_control(self, sample) -> None:
         data = sample.payload.to_bytes()

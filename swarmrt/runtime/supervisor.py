@@ -88,7 +88,7 @@ class SupervisorProcess:
         key, data = str(sample.key_expr), sample.payload.to_bytes()
         with self._lock:
             self._handle("clock", key, data, sample.kind, None, None)
-            if self.pending_crashes and self._pub_event is not None:
+            if self.pending_crashes:  # _pub_event is declared before this subscriber
                 self._crash_orders(self._pub_event)
 
     def _on(self, kind: str):

@@ -29,7 +29,7 @@ from typing import Any
 
 from swarmrt.run import SUMMARY, write_run_start
 from swarmrt.runtime.proc import PARENT_ENV
-from swarmrt.runtime.zconfig import ZenohOptions, free_port
+from swarmrt.runtime.zconfig import ZenohOptions, direct, free_port
 from swarmrt.topology import Topology
 
 STOP_GRACE_S = 2.5
@@ -324,7 +324,7 @@ class Launcher:
                 except ProcessLookupError:
                     pass
 
-    def watch(self, progress: Progress | None, session_opts: ZenohOptions) -> str | None:
+    def watch(self, progress: Progress | None) -> str | None:
         """Block until the supervisor exits; return an error message or None."""
         sup = self.children["supervisor"]
         plant = self.children["plant"]
@@ -332,7 +332,8 @@ class Launcher:
         restarts: list[tuple[float, str]] = []
         stopping_since: float | None = None
         clock_t = self._clock_t
-        session, subs = self._bus if self._bus is not None else self._bus_session(session_opts, clock_t)
+        assert self._bus is not None, "start() opens this process's session"
+        session, subs = self._bus
         self._bus = None
         try:
             while True:
@@ -403,8 +404,6 @@ class Launcher:
             gone = self.token_gone.get(keys.last_chunk(str(sample.key_expr)))
             if gone is not None and sample.kind == zenoh.SampleKind.DELETE:
                 gone.set()
-
-        from swarmrt.runtime.zconfig import direct
 
         subs = [session.declare_subscriber(keys.event(self.run_id), on_event),
                 session.liveliness().declare_subscriber(keys.all_alive(self.run_id), on_alive)]
@@ -484,8 +483,8 @@ def run_up(
             previous[sig] = signal.signal(sig, lambda s, f: launcher.stop.set())
     error: str | None = None
     try:
-        zopts = launcher.start()
-        error = launcher.watch(progress, zopts)
+        launcher.start()
+        error = launcher.watch(progress)
     except UpError as exc:
         error = str(exc)
     finally:
