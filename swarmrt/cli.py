@@ -261,6 +261,7 @@ def monitor_cmd(
 
 
 ClockOpt = Annotated[str, typer.Option("--clock", help="lockstep (deterministic) or realtime (wall clock at 1/dt)")]
+JobsOpt = Annotated[int | None, typer.Option(help="Runs at once (default: core count for sim, 1 for up)")]
 
 
 @app.command()
@@ -516,8 +517,7 @@ def sweep(
     runtime: Annotated[str, typer.Option(
         help="sim (in-process) or up (processes over Zenoh)")] = "sim",
     repeat: Annotated[int, typer.Option(help="Runs per point; repeat r uses sim.seed + r")] = 1,
-    jobs: Annotated[int | None, typer.Option(
-        help="Runs at once (default: core count for sim, 1 for up)")] = None,
+    jobs: JobsOpt = None,
     out: Annotated[Path | None, typer.Option(
         help="Sweep folder (default runs/sweep-<time>-<name>/)")] = None,
     plots: Annotated[bool, typer.Option(
@@ -574,8 +574,7 @@ def experiments(
         "--experiments", help="Folder of experiment files (*.toml)")] = Path("experiments"),
     runs: Annotated[Path | None, typer.Option(
         help="Where the run folders go (default runs/experiments-<time>/)")] = None,
-    jobs: Annotated[int | None, typer.Option(
-        help="Runs at once (default: core count for sim, 1 for up)")] = None,
+    jobs: JobsOpt = None,
     keep_runs: Annotated[bool, typer.Option(
         help="Keep every run's timeseries.csv (~5 MB per 60 s run)")] = False,
     up_check: Annotated[bool | None, typer.Option(
