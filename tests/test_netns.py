@@ -15,7 +15,9 @@ a Zenoh client of the router's address. The plant is started last, once every ro
 * 30 % packet loss on R3's input (nftables `numgen random mod 100 < 30 drop`, inside r3's
   namespace), R3 on Zenoh's UDP transport: swarmrt's measured drop fraction of link R2->R3
   (1 − estimates that reached R3 / estimates R2 published) is 0.30 ± 0.05, as is the one of the same
-  fault injected by swarmrt's own fault injector (`loss links=R2->R3 rate=0.3`);
+  fault injected by swarmrt's own fault injector (`loss links=R2->R3 rate=0.3`); R3's commands
+  all reach the plant (its deadline misses are the lost poses, 0.30 ± 0.10) and the run starts
+  without waiting out a lost first pose (tests/test_lossy_links.py);
 * the same loss with R3 on TCP: the loss becomes latency — R2->R3's wall-clock latency (robot
   stats ``wall_latency_ms``) grows by hundreds of ms (retransmissions). Whether messages are also
   lost is not fixed: when a retransmission stall fills the router's queue towards R3, Zenoh drops
@@ -96,7 +98,7 @@ class Swarm:
 
     def start(self, name: str, host: str, argv: list[str]) -> subprocess.Popen:
         log = (self.tmp / "logs" / f"{name}.log").open("wb")
-        env = dict(os.environ, RUST_LOG="error")
+        env = dict(os.environ, RUST_LOG=os.environ.get("NETLAB_RUST_LOG", "error"))
         env.pop("SWARMRT_PARENT_PID", None)
         p = subprocess.Popen(self.lab.exec_argv(host, [sys.executable, "-m", *argv]),
                              stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
@@ -253,9 +255,19 @@ def test_udp_loss_is_measured_as_drop_fraction(lab, tmp_path):
     run = _run_across(lab, tmp_path / "net", "realtime", 8.0, r3_connect=r3_udp,
                       before_plant=lambda: lab.drop_input("r3", LOSS_PERCENT))
     drop, _ = _link(run)
+    plant = run.final("plant")
+    r3_misses = plant["deadline_misses_by_robot"]["R3"] / plant["ticks"]
     print(f"UDP, {LOSS_PERCENT} % input loss: measured drop fraction R2->R3 = {drop:.3f}, "
-          f"(R3's input rule dropped {run.nft_dropped} packets)")
+          f"(R3's input rule dropped {run.nft_dropped} packets); R3's deadline misses "
+          f"{r3_misses:.3f}, tick 0 repeated {plant.get('first_pose_resent')} times; wall time "
+          f"{run.summary['wall_time_s']:.1f} s")
     assert abs(drop - LOSS_PERCENT / 100) <= LOSS_TOL, drop
+    # R3's commands reach the plant (only R3's input is impaired): it misses the ticks whose pose
+    # was lost. Before the processes published with undeclared puts on UDP, 3 runs of 10 lost
+    # every command (Zenoh's writer-side filtering waits for a declaration, lost here).
+    assert abs(r3_misses - LOSS_PERCENT / 100) <= 2 * LOSS_TOL, r3_misses
+    # a lost first pose (or its answer) is asked again, not waited out for --start-timeout
+    assert run.summary["wall_time_s"] < 8.0 + 5.0, run.summary["wall_time_s"]
     # the same fault from swarmrt's own injector (lockstep: deterministic, seeded)
     topo = load_topology(TRIANGLE, ["sim.duration=8.0"])
     inj = run_up(topo, TRIANGLE, tmp_path / "inj",

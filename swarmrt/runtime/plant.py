@@ -3,7 +3,8 @@
 Lockstep (default): publish every robot's pose of tick k, wait until every expected robot has
 sent its command of tick k, record the row, integrate, go on — deterministic and as fast as the
 swarm answers. Real time: tick on wall time at 1/dt, from the moment every robot has answered
-tick 0; a command of tick k that has not arrived when tick k+1 is due is a *deadline miss*, and
+tick 0 (its pose is published again every 0.2 s to a robot that has not: on a lossy link the
+pose or the answer may be lost); a command of tick k that has not arrived when tick k+1 is due is a *deadline miss*, and
 the plant holds the robot's last command.
 
 Expected robots: all of them at the start (the plant waits for every robot's liveliness token
@@ -36,10 +37,17 @@ from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
 from swarmrt.runtime.histogram import Histogram
 from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
-from swarmrt.runtime.zconfig import ZenohOptions, direct, open_session, report_failure
+from swarmrt.runtime.zconfig import (
+    ZenohOptions,
+    declare_publisher,
+    direct,
+    open_session,
+    report_failure,
+)
 from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
+FIRST_POSE_RESEND_S = 0.2  # real time: tick 0's pose again to a robot that has not answered it
 SUPERVISOR = "supervisor"  # its liveliness token's name (keys.alive(run, "supervisor"))
 
 
@@ -77,6 +85,7 @@ class PlantProcess:
             "dropped_stale": 0,
             "deadline_misses": 0,
             "deadline_misses_by_robot": dict.fromkeys(self.ids, 0),
+            "first_pose_resent": 0,
         }
         # bounded memory and constant cost over hours of real time (see runtime/histogram.py)
         self.tick_jitter_ms = Histogram()
@@ -117,10 +126,11 @@ class PlantProcess:
             sub_alive = session.liveliness().declare_subscriber(
                 keys.all_alive(run), direct(self._on_alive, fail), history=True
             )
-            self._pub_pose = {rid: session.declare_publisher(keys.pose(run, rid)) for rid in self.ids}
-            self._pub_clock = session.declare_publisher(keys.clock(run))
-            self._pub_event = session.declare_publisher(keys.event(run))
-            self._pub_stats = session.declare_publisher(keys.stats(run, "plant"))
+            self._pub_pose = {rid: declare_publisher(session, keys.pose(run, rid), self.zopts)
+                              for rid in self.ids}
+            self._pub_clock = declare_publisher(session, keys.clock(run), self.zopts)
+            self._pub_event = declare_publisher(session, keys.event(run), self.zopts)
+            self._pub_stats = declare_publisher(session, keys.stats(run, "plant"), self.zopts)
             token = session.liveliness().declare_token(keys.alive(run, "plant"))
             try:
                 if not self._wait_for_robots():
@@ -356,10 +366,21 @@ class PlantProcess:
         return True
 
     def _await_first_commands(self, latest, arrived_k: dict[str, int], sent_at: float) -> None:
+        """Wait (up to ``start_timeout`` s) until every expected robot has answered tick 0,
+        publishing tick 0's pose again every FIRST_POSE_RESEND_S to those that have not: on a
+        link that loses messages the first pose or its answer may be lost, and a robot answers
+        a repeated pose with the same command (it does not step twice)."""
         deadline = time.monotonic() + self.start_timeout
-        while not self.stop.is_set() and time.monotonic() < deadline:
-            if all(arrived_k.get(rid, -1) >= 0 for rid in self.expected):
+        resend_at = time.monotonic() + FIRST_POSE_RESEND_S
+        while not self.stop.is_set() and (now := time.monotonic()) < deadline:
+            waiting = [rid for rid in self.expected if arrived_k.get(rid, -1) < 0]
+            if not waiting:
                 return
+            if now >= resend_at:
+                for rid in waiting:
+                    self._pub_pose[rid].put(messages.pose(rid, 0, 0.0, self.plant.poses[rid]))
+                self.counters["first_pose_resent"] += len(waiting)
+                resend_at = now + FIRST_POSE_RESEND_S
             self._drain_realtime(0.01, latest, arrived_k, sent_at, 0)
 
     def _drain_realtime(

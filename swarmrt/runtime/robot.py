@@ -15,7 +15,8 @@ Lockstep: on ``pose(k)`` the robot waits until every expected in-neighbour's mes
 k−1 has arrived, then steps. A neighbour whose liveliness token disappears is no longer
 expected (and what it said is forgotten) until it speaks again; a restarted robot (``--rejoin``,
 ``--standby``) expects only the neighbours it has heard since it joined. Real time: the robot
-steps as soon as ``pose(k)`` arrives, with the latest messages delivered.
+steps as soon as ``pose(k)`` arrives, with the latest messages delivered; a repeated pose of
+tick 0 (the plant asks again when the answer did not come) is answered with the same command.
 
 Hostile input (counted, never fatal). ``dropped_bad``: not a valid message of the expected kind,
 a valid message whose ``id`` is not the robot its key names (R1's estimate on R2's key, R3's pose
@@ -51,7 +52,13 @@ from swarmrt.runtime.proc import (
     watch_parent,
     zenoh_options,
 )
-from swarmrt.runtime.zconfig import ZenohOptions, direct, open_session, report_failure
+from swarmrt.runtime.zconfig import (
+    ZenohOptions,
+    declare_publisher,
+    direct,
+    open_session,
+    report_failure,
+)
 from swarmrt.topology import Topology, load_topology
 
 STATS_EVERY_S = 1.0
@@ -102,7 +109,9 @@ class RobotProcess:
             "dropped_bad": 0,
             "dropped_stale": 0,
             "ticks": 0,
+            "answered_again": 0,
         }
+        self._first_cmd: bytes | None = None  # the answer to tick 0 (real time may ask again)
         self._pending_pose: tuple[int, float, tuple[float, float, float]] | None = None
         self._last_k = -1
         self._pose_k: int | None = None  # newest pose tick accepted
@@ -172,9 +181,9 @@ class RobotProcess:
             run, rid = self.run_id, self.id
             # publishers first: a sample may be handled (and the agent step) as soon as its
             # subscriber is declared
-            self._pub_est = session.declare_publisher(keys.estimate(run, rid))
-            self._pub_cmd = session.declare_publisher(keys.cmd(run, rid))
-            self._pub_stats = session.declare_publisher(keys.stats(run, rid))
+            self._pub_est = declare_publisher(session, keys.estimate(run, rid), self.zopts)
+            self._pub_cmd = declare_publisher(session, keys.cmd(run, rid), self.zopts)
+            self._pub_stats = declare_publisher(session, keys.stats(run, rid), self.zopts)
             self._delete = zenoh.SampleKind.DELETE
             fail = report_failure(f"robot {rid}", self.stop, self.failures)
             subs = []
@@ -224,6 +233,12 @@ class RobotProcess:
             self.counters["dropped_bad"] += 1
             return
         k, newest = m["k"], self._pose_k
+        if k == 0 == self._last_k and self.clock == "realtime" and self._first_cmd is not None:
+            # the real-time plant repeats tick 0 until it has this robot's answer: the answer
+            # was lost, send it again (the same command: the agent does not step twice)
+            self._pub_cmd.put(self._first_cmd)
+            self.counters["answered_again"] += 1
+            return
         if newest is not None and (k <= newest or (self.clock == "lockstep" and k != newest + 1)):
             self.counters["dropped_stale"] += 1
             return
@@ -303,7 +318,10 @@ class RobotProcess:
         self._pending_pose = None
         self._last_k = k
         self._pub_est.put(messages.estimate(self.id, k, out.publish))
-        self._pub_cmd.put(messages.cmd(self.id, k, out.cmd, out.diag))
+        cmd = messages.cmd(self.id, k, out.cmd, out.diag)
+        if k == 0:
+            self._first_cmd = cmd
+        self._pub_cmd.put(cmd)
         self.counters["sent"] += 2
         self.counters["ticks"] += 1
 

@@ -30,7 +30,13 @@ from swarmrt.messages import BadMessage
 from swarmrt.recorder import TIMESERIES
 from swarmrt.run import SUMMARY, build_summary, write_json_atomic
 from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
-from swarmrt.runtime.zconfig import ZenohOptions, direct, open_session, report_failure
+from swarmrt.runtime.zconfig import (
+    ZenohOptions,
+    declare_publisher,
+    direct,
+    open_session,
+    report_failure,
+)
 from swarmrt.topology import Topology, load_topology
 
 FINAL_STATS_WAIT_S = 1.5
@@ -104,8 +110,8 @@ class SupervisorProcess:
         session = open_session(self.zopts)
         try:
             run = self.run_id
-            pub_control = session.declare_publisher(keys.control(run))
-            pub_event = self._pub_event = session.declare_publisher(keys.event(run))
+            pub_control = declare_publisher(session, keys.control(run), self.zopts)
+            pub_event = self._pub_event = declare_publisher(session, keys.event(run), self.zopts)
             subs = [
                 session.liveliness().declare_subscriber(keys.all_alive(run), self._on("alive"), history=True),
                 session.declare_subscriber(keys.all_stats(run), self._on("stats")),

@@ -35,6 +35,7 @@ must be asked for with ``--listen``.
 
 from __future__ import annotations
 
+import functools
 import json
 import socket
 from dataclasses import dataclass, field, replace
@@ -258,5 +259,56 @@ def report_failure(who: str, stop, failures: list):
     return on_error
 
 
+class UndeclaredPublisher:
+    """``session.put`` on one key, with the part of a declared publisher's interface we use.
+
+    Zenoh's declared publishers filter on the writer side: a client sends nothing until its
+    router has declared it a matching subscriber. Over a link that loses messages (UDP, which
+    Zenoh does not retransmit on) that declaration can be lost, and the publisher then stays
+    silent for good — measured: a robot on UDP with 30 % input loss had none of its 801
+    commands reach the plant in 3 runs of 10, the plant's subscriber having been declared after
+    the loss began (tests/test_netns.py). An undeclared put always goes to the router."""
+
+    __slots__ = ("_key", "_put")
+
+    def __init__(self, session: zenoh.Session, key: str):
+        self._key, self._put = zenoh.KeyExpr(key), session.put
+
+    def put(self, payload) -> None:
+        self._put(self._key, payload)
+
+    def undeclare(self) -> None:
+        pass
+
+
+@functools.lru_cache(maxsize=8)
+def unreliable_links(opts: ZenohOptions) -> bool:
+    """Whether the session of ``opts`` may run over a link that loses messages (a ``udp/``
+    endpoint to connect to or to listen on, from the options or the config file)."""
+    conf = build_config(opts)
+    endpoints: list = []
+    for key in ("connect/endpoints", "listen/endpoints"):
+        try:
+            v = json.loads(conf.get_json(key))
+        except Exception:  # noqa: BLE001 - an absent key
+            continue
+        if isinstance(v, dict):  # per-mode lists
+            endpoints += [e for lst in v.values() for e in (lst or [])]
+        elif isinstance(v, list):
+            endpoints += v
+    return any(str(e).startswith("udp/") for e in endpoints)
+
+
+def declare_publisher(session: zenoh.Session, key: str, opts: ZenohOptions):
+    """A declared publisher, or an :class:`UndeclaredPublisher` when the links may lose
+    messages (see there): on TCP, TLS or QUIC declarations cannot be lost."""
+    if unreliable_links(opts):
+        return UndeclaredPublisher(session, key)
+    return session.declare_publisher(key)
+
+
 def open_session(opts: ZenohOptions) -> zenoh.Session:
+    # Zenoh's own log (to stderr) when RUST_LOG asks for it, e.g. RUST_LOG=zenoh_transport=debug;
+    # without the variable nothing is installed and Zenoh stays silent
+    zenoh.try_init_log_from_env()
     return zenoh.open(build_config(opts))
