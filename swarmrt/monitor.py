@@ -69,7 +69,8 @@ tick (``topology.ticks``), so a recording holds ``len(range(0, ticks + 1, n) ∪
 per robot; trails still use every tick received. The Zenoh host never blocks the swarm: Zenoh
 callbacks only decode and assemble, complete frames go through a bounded queue, and when the
 logger (or the viewer behind it) is slower than the swarm the newest frames are dropped and
-counted (``dropped_frames``) — the plant never waits for the monitor. In lockstep a run's
+counted (``dropped_frames``) — the plant never waits for the monitor; the link states still
+take every dropped frame (before the next frame logged). In lockstep a run's
 trajectories are identical with and without a monitor.
 
 Modes: ``save`` (an ``.rrd`` file), ``spawn`` (a native viewer started with ``rerun --bind
@@ -689,6 +690,14 @@ class RerunLogger:
         self.samples += 1
         if len(self._buf) >= self.batch or time.monotonic() - self._last_send >= self.flush_s:
             self.flush()
+
+    def observe(self, frame: Frame) -> None:
+        """A frame that is not logged (the host dropped it: the viewer is behind): the link
+        states still take it, so a loss is seen even when the frames that show it are dropped."""
+        if frame.k <= self._last_k:
+            return
+        self._last_k = frame.k
+        self.links.observe(frame)
 
     def _edge_states(self) -> dict[tuple[str, str], LinkState]:
         """State of every link in force now: the schedule's edge set when there is one, else
@@ -1530,6 +1539,10 @@ def run_monitor(
     side: queue.SimpleQueue[tuple[str, Any, str]] = queue.SimpleQueue()  # events: never dropped
     last_msg = [time.monotonic()]
 
+    # frames dropped because the queue is full, in tick order: not logged, but the link states
+    # still observe them (RerunLogger.observe) before the next frame that is logged
+    skipped: deque[Frame] = deque()
+
     def emit(f: Frame) -> None:
         counters.frames_received += 1
         f.dropped = counters.frames_dropped
@@ -1537,6 +1550,12 @@ def run_monitor(
             frames.put_nowait(f)
         except queue.Full:
             counters.frames_dropped += 1
+            skipped.append(f)
+
+    def log(f: Frame) -> None:
+        while skipped and skipped[0].k < f.k:
+            logger.observe(skipped.popleft())
+        logger.log_frame(f)
 
     session = open_session(_zenoh_options(connect, zmode, zenoh_config))
     subs = []
@@ -1597,7 +1616,7 @@ def run_monitor(
                 counters.stopped_by = "viewer gone"
                 break
             if f is not None:
-                logger.log_frame(f)
+                log(f)
                 if slow_s:
                     time.sleep(slow_s)
                 if f.k >= topo.ticks:
@@ -1621,7 +1640,7 @@ def run_monitor(
                     break
         while counters.stopped_by != "viewer gone":
             try:
-                logger.log_frame(frames.get_nowait())
+                log(frames.get_nowait())
             except queue.Empty:
                 break
         counters.frames_logged = logger.samples

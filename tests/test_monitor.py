@@ -283,10 +283,13 @@ class _FakeSwarm:
 
         self.queryable = self.session.declare_queryable(keys.topology(run), on_query)
 
-    def publish_run(self) -> float:
+    def publish_run(self, pace_s: float = 0.0) -> float:
+        """Every tick's messages; ``pace_s``: a pause after each tick (0: as fast as it can)."""
         s, run, ids = self.session, self.run, self.topo.robot_ids
         t0 = time.perf_counter()
         for k in range(self.topo.ticks + 1):
+            if pace_s and k:
+                time.sleep(pace_s)
             t = k * self.topo.sim.dt
             s.put(keys.clock(run), messages.encode(
                 {"v": 1, "kind": "clock", "k": k, "t": t, "live": ids}))
@@ -308,7 +311,7 @@ class _FakeSwarm:
 
 def test_zenoh_monitor_drops_frames_when_slow_never_blocks(tmp_path, rerun_env):
     # the topology the swarm answers with carries a fault: the monitor learns it from the query
-    topo = load_topology(TRIANGLE, ["sim.duration=3"], ["loss links=R1->R2 rate=0.5 start=1"])
+    topo = load_topology(TRIANGLE, ["sim.duration=3"], ["loss links=R1->R2 rate=0.1 start=1"])
     run = f"mon-drop-{os.getpid()}"
     swarm = _FakeSwarm(topo, run)
     ready = threading.Event()
@@ -326,7 +329,9 @@ def test_zenoh_monitor_drops_frames_when_slow_never_blocks(tmp_path, rerun_env):
         th.start()
         assert ready.wait(20), "the monitor did not start"
         time.sleep(0.5)  # let its subscription reach the peer
-        publish_s = swarm.publish_run()
+        # paced at 1 ms a tick (logging takes 20 ms): frames are logged all along the run, not
+        # only the first few while a burst of 301 ticks goes by in 0.1 s
+        publish_s = swarm.publish_run(pace_s=0.001)
         time.sleep(0.5)
         swarm.stop_run()
         th.join(60)
@@ -345,7 +350,12 @@ def test_zenoh_monitor_drops_frames_when_slow_never_blocks(tmp_path, rerun_env):
     assert dropped[-1][0] > 0
     states = _edge_states(tmp_path / "m.rrd")["R1->R2"]
     assert states[0] == (0.0, "healthy") and "dropping" in {st for _, st in states}
-    assert min(t for t, st in states if st == "dropping") >= 1.0
+    first = min(t for t, st in states if st == "dropping")
+    # the link states take the dropped frames too: from the loss's start (t = 1 s, one message in
+    # ten lost) the link shows dropping at every frame logged — judged from the logged
+    # frames alone (one in ~20) it would go back to healthy between them
+    assert 1.0 <= first < 2.0, states
+    assert all(st != "healthy" for t, st in states if t >= first), states
 
 
 @pytest.mark.processes
