@@ -4,8 +4,8 @@ Lockstep (default): publish every robot's pose of tick k, wait until every expec
 sent its command of tick k, record the row, integrate, go on — deterministic and as fast as the
 swarm answers. Real time: tick on wall time at 1/dt, from the moment every robot has answered
 tick 0 (its pose is published again every 0.2 s to a robot that has not: on a lossy link the
-pose or the answer may be lost); a command of tick k that has not arrived when tick k+1 is due is a *deadline miss*, and
-the plant holds the robot's last command.
+pose or the answer may be lost); a command of tick k that has not arrived when tick k+1 is due
+is a *deadline miss*, and the plant holds the robot's last command.
 
 Expected robots: all of them at the start (the plant waits for every robot's liveliness token
 and the supervisor's before tick 0, up to ``--start-timeout`` seconds, then fails naming who is

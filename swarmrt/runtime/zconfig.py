@@ -290,7 +290,7 @@ def unreliable_links(opts: ZenohOptions) -> bool:
     for key in ("connect/endpoints", "listen/endpoints"):
         try:
             v = json.loads(conf.get_json(key))
-        except Exception:  # noqa: BLE001 - an absent key
+        except Exception:  # an absent key
             continue
         if isinstance(v, dict):  # per-mode lists
             endpoints += [e for lst in v.values() for e in (lst or [])]
