@@ -27,10 +27,15 @@ err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 
 EXIT_INVALID = 2
 
-TopologyArg = Annotated[Path, typer.Argument(help="Scenario file (TOML), e.g. topologies/triangle.toml")]
+TopologyArg = Annotated[
+    Path,
+    typer.Argument(help="Scenario file (TOML), e.g. topologies/triangle.toml"),
+]
 SetOpt = Annotated[
     list[str] | None,
-    typer.Option("--set", help="Override a topology key, KEY=VALUE (repeatable), e.g. estimator.gamma=5"),
+    typer.Option(
+        "--set", help="Override a topology key, KEY=VALUE (repeatable), e.g. estimator.gamma=5"
+    ),
 ]
 
 
@@ -126,7 +131,8 @@ def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None)
 def sim(
     topology: TopologyArg,
     duration: Annotated[float | None, typer.Option(help="Override sim.duration [s]")] = None,
-    out: Annotated[Path | None, typer.Option(help="Run folder (default runs/<timestamp>-<name>/)")] = None,
+    out: Annotated[Path | None, typer.Option(
+        help="Run folder (default runs/<timestamp>-<name>/)")] = None,
     set_: SetOpt = None,
     fault: FaultOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
@@ -260,37 +266,52 @@ def monitor_cmd(
     )
 
 
-ClockOpt = Annotated[str, typer.Option("--clock", help="lockstep (deterministic) or realtime (wall clock at 1/dt)")]
-JobsOpt = Annotated[int | None, typer.Option(help="Runs at once (default: core count for sim, 1 for up)")]
+ClockOpt = Annotated[
+    str,
+    typer.Option("--clock", help="lockstep (deterministic) or realtime (wall clock at 1/dt)"),
+]
+JobsOpt = Annotated[
+    int | None,
+    typer.Option(help="Runs at once (default: core count for sim, 1 for up)"),
+]
 
 
 @app.command()
 def up(
     topology: TopologyArg,
     duration: Annotated[float | None, typer.Option(help="Override sim.duration [s]")] = None,
-    out: Annotated[Path | None, typer.Option(help="Run folder (default runs/<timestamp>-<name>/)")] = None,
+    out: Annotated[Path | None, typer.Option(
+        help="Run folder (default runs/<timestamp>-<name>/)")] = None,
     set_: SetOpt = None,
     clock: ClockOpt = "lockstep",
-    run_id: Annotated[str | None, typer.Option(help="Run id (namespaces every key); default <name>-<random>")] = None,
-    connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to connect to (repeatable); default: a private router on a free loopback port")] = None,
-    listen: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint to listen on (repeatable)")] = None,
-    zenoh_config: Annotated[Path | None, typer.Option(help="Zenoh JSON5 config file used as the base")] = None,
+    run_id: Annotated[str | None, typer.Option(
+        help="Run id (namespaces every key); default <name>-<random>")] = None,
+    connect: Annotated[list[str] | None, typer.Option(help=(
+        "Zenoh endpoint to connect to (repeatable); default: a private router on a free "
+        "loopback port"))] = None,
+    listen: Annotated[list[str] | None, typer.Option(
+        help="Zenoh endpoint to listen on (repeatable)")] = None,
+    zenoh_config: Annotated[Path | None, typer.Option(
+        help="Zenoh JSON5 config file used as the base")] = None,
     zmode: Annotated[str, typer.Option(help=(
         "client: every process talks through the run's router (default); peer: robots, plant "
         "and supervisor exchange samples directly (found through the router) — faster for "
         "small swarms, slower from ~16 robots (docs/benchmarks.md)"))] = "client",
-    start_timeout: Annotated[float, typer.Option(help="Seconds the plant waits for every robot at the start")] = 30.0,
+    start_timeout: Annotated[float, typer.Option(
+        help="Seconds the plant waits for every robot at the start")] = 30.0,
     secure: Annotated[Path | None, typer.Option(
         help="Closed swarm: certificates of `swarmrt certs DIR` (mutual TLS + access control)",
     )] = None,
     fault: FaultOpt = None,
-    report: Annotated[bool, typer.Option("--report", help="Write figures and report.md at the end")] = False,
+    report: Annotated[bool, typer.Option(
+        "--report", help="Write figures and report.md at the end")] = False,
     monitor: Annotated[str | None, typer.Option(
         help="Watch the swarm in Rerun: save (RUN/monitor.rrd), spawn, web, connect=URL")] = None,
     monitor_every: Annotated[int, typer.Option(help="Monitor: log every n-th tick")] = 1,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
 ) -> None:
-    """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot."""
+    """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
+    """
     from swarmrt.console import metrics_table, sim_progress
     from swarmrt.keys import check_run_id
     from swarmrt.run import default_run_dir
@@ -328,7 +349,8 @@ def up(
         secure_dir=secure,
         clock=clock,
         run_id=run_id,
-        zenoh=ZenohOptions(connect=tuple(connect or ()), listen=tuple(listen or ()), config_file=zenoh_config),
+        zenoh=ZenohOptions(connect=tuple(connect or ()), listen=tuple(listen or ()),
+                           config_file=zenoh_config),
         peers=zmode == "peer",
         start_timeout=start_timeout,
         overrides=tuple(overrides),
@@ -423,7 +445,7 @@ _PASSTHROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)
 def agent(ctx: typer.Context) -> None:
-    """One robot's process: `swarmrt agent TOPOLOGY --robot ID --run-id RUN [--connect E]` (--help for all)."""
+    """One robot's process: `swarmrt agent TOPOLOGY --robot ID --run-id RUN` (--help for all)."""
     from swarmrt.runtime.robot import main as robot_main
 
     raise typer.Exit(robot_main(list(ctx.args)))
@@ -431,7 +453,7 @@ def agent(ctx: typer.Context) -> None:
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)
 def plant(ctx: typer.Context) -> None:
-    """The plant process: `swarmrt plant TOPOLOGY --run-id RUN --run-dir DIR [--clock …]` (--help for all)."""
+    """The plant process: `swarmrt plant TOPOLOGY --run-id RUN --run-dir DIR` (--help for all)."""
     from swarmrt.runtime.plant import main as plant_main
 
     raise typer.Exit(plant_main(list(ctx.args)))
@@ -568,8 +590,8 @@ def experiments(
         "docs/experiments"),
     runtime: Annotated[str, typer.Option(
         help="sim (in-process) or up (every run as processes: slow)")] = "sim",
-    quick: Annotated[bool, typer.Option(
-        help="Short runs, few points: a smoke test of the whole pipeline, not the figures")] = False,
+    quick: Annotated[bool, typer.Option(help=(
+        "Short runs, few points: a smoke test of the whole pipeline, not the figures"))] = False,
     folder: Annotated[Path, typer.Option(
         "--experiments", help="Folder of experiment files (*.toml)")] = Path("experiments"),
     runs: Annotated[Path | None, typer.Option(
@@ -639,8 +661,8 @@ def bench(
         help="The sweep's scenario (--sim-targets)")] = Path("topologies/triangle.toml"),
     keep: Annotated[Path | None, typer.Option(
         help="Keep every run folder under this folder")] = None,
-    only: Annotated[str | None, typer.Option(
-        help="Run only these parts, comma-separated: inprocess, lockstep, realtime, latency")] = None,
+    only: Annotated[str | None, typer.Option(help=(
+        "Run only these parts, comma-separated: inprocess, lockstep, realtime, latency"))] = None,
 ) -> None:
     """Measure lockstep/in-process speed, real-time jitter, latency and memory (issue 7)."""
     import json

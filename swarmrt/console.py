@@ -49,13 +49,16 @@ def metrics_table(summary: dict[str, Any], topology: Topology) -> Table:
         else:
             row.append("—")
         g = m.get("pd_guard")
-        row.append(f"{100 * g['active_fraction']:.1f} %" if g and g["active_fraction"] is not None else "—")
+        row.append(f"{100 * g['active_fraction']:.1f} %"
+                   if g and g["active_fraction"] is not None else "—")
         table.add_row(*row)
     ct = summary.get("convergence_time_s")
     table.caption = (
-        f"E_final = {_num(summary['E_final'])}; convergence (E < {summary['convergence_threshold']:g})"
+        f"E_final = {_num(summary['E_final'])}; convergence "
+        f"(E < {summary['convergence_threshold']:g})"
         f" at {_num(ct, '.2f')} s; RMSE over t = 0…{summary['duration_s']:g} s incl. t = 0"
-        + (f"; {summary['real_time_factor']:.1f}× real time" if summary.get("real_time_factor") else "")
+        + (f"; {summary['real_time_factor']:.1f}× real time"
+           if summary.get("real_time_factor") else "")
     )
     table.caption_justify = "left"
     return table

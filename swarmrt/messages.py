@@ -62,7 +62,8 @@ def _str(value: Any, what: str) -> str:
     return value
 
 
-def decode(payload: bytes | bytearray | memoryview, expect_kind: str | None = None) -> dict[str, Any]:
+def decode(payload: bytes | bytearray | memoryview,
+           expect_kind: str | None = None) -> dict[str, Any]:
     """Decode and check one message; raise :class:`BadMessage` on anything unexpected."""
     if len(payload) > MAX_BYTES:
         raise BadMessage("oversized payload")
@@ -153,7 +154,8 @@ def estimate(rid: str, k: int, z) -> bytes:
 
 
 def cmd(rid: str, k: int, u, diag: dict[str, float]) -> bytes:
-    return encode({"v": SCHEMA_VERSION, "kind": "cmd", "id": rid, "k": k, "u": list(u), "diag": diag})
+    return encode({"v": SCHEMA_VERSION, "kind": "cmd", "id": rid, "k": k, "u": list(u),
+                   "diag": diag})
 
 
 def pose(rid: str, k: int, t: float, p) -> bytes:

@@ -34,7 +34,8 @@ class LinkFilter(Protocol):
     """Decides the fate of a message on the link ``src -> dst`` (the fault injector's seam)."""
 
     def admit(self, src: str, dst: str, k_msg: int) -> int | None:
-        """Tick from which the message published at ``k_msg`` is usable at ``dst``; None drops it."""
+        """Tick from which the message published at ``k_msg`` is usable at ``dst``;
+        None drops it."""
         ...
 
 
@@ -104,7 +105,8 @@ class RobotNode:
         self._epoch = getattr(self.filter, "epoch", None)
 
     def receive(self, src: str, k_msg: int, z: State5) -> bool:
-        """A message from ``src`` published at ``k_msg`` arrived. False if ``src`` is no neighbour."""
+        """A message from ``src`` published at ``k_msg`` arrived.
+        False if ``src`` is no neighbour."""
         pend = self._pending.get(src)
         if pend is None:
             return False

@@ -32,9 +32,11 @@ TIMESERIES = "timeseries.csv"
 POSE_FIELDS = ("x", "y", "theta", "v", "omega")
 
 
-def diag_keys_by_robot(topology: Topology, base_dir: Path | None = None) -> dict[str, tuple[str, ...]]:
+def diag_keys_by_robot(topology: Topology,
+                       base_dir: Path | None = None) -> dict[str, tuple[str, ...]]:
     return {
-        r.id: resolve_agent(agent_name_for(r, topology), base_dir).diag_keys for r in topology.robots
+        r.id: resolve_agent(agent_name_for(r, topology), base_dir).diag_keys
+        for r in topology.robots
     }
 
 
@@ -76,7 +78,8 @@ class Recorder:
         self._last_flush = time.monotonic()
         self.rows = 0
 
-    def write(self, k: int, poses: Mapping[str, Pose], outputs: Mapping[str, Output | None]) -> None:
+    def write(self, k: int, poses: Mapping[str, Pose],
+              outputs: Mapping[str, Output | None]) -> None:
         """Row of tick k. ``outputs[id]`` None (or absent) = that robot did not answer at k."""
         (rx, ry, rth), v_r, w_r = self._ref.state(k)
         parts = [str(k), _fmt(k * self._dt), _fmt(rx), _fmt(ry), _fmt(rth), _fmt(v_r), _fmt(w_r)]

@@ -46,7 +46,8 @@ def rates_from_spec(spec: dict) -> ReferenceRates:
     """Build the rates from a validated ``[reference]`` table (see :mod:`swarmrt.topology`)."""
     shape = spec["shape"]
     if shape == "expr":
-        return ReferenceRates(v=compile_expr(str(spec["v"])), omega=compile_expr(str(spec["omega"])))
+        return ReferenceRates(v=compile_expr(str(spec["v"])),
+                              omega=compile_expr(str(spec["omega"])))
     if shape == "figure-eight":
         return figure_eight_rates(float(spec["size"]), float(spec["period"]))
     speed = float(spec["speed"])  # every remaining shape needs a speed (figure-eight has none)

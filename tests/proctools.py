@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
@@ -17,7 +18,8 @@ def run_processes(run_id: str) -> list[psutil.Process]:
             cmd = p.info["cmdline"] or []
             if p.info["status"] == psutil.STATUS_ZOMBIE:
                 continue
-            if "--run-id" in cmd and cmd[cmd.index("--run-id") + 1 : cmd.index("--run-id") + 2] == [run_id]:
+            if ("--run-id" in cmd
+                    and cmd[cmd.index("--run-id") + 1 : cmd.index("--run-id") + 2] == [run_id]):
                 found.append(p)
         except (psutil.NoSuchProcess, psutil.AccessDenied, ValueError, IndexError):
             continue
@@ -37,7 +39,8 @@ def wait_gone(pids: list[int], timeout: float) -> list[int]:
     deadline = time.monotonic() + timeout
     alive = list(pids)
     while alive and time.monotonic() < deadline:
-        alive = [p for p in alive if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
+        alive = [p for p in alive
+                 if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
         if alive:
             time.sleep(0.05)
     return alive
@@ -45,7 +48,5 @@ def wait_gone(pids: list[int], timeout: float) -> list[int]:
 
 def kill_all(pids: list[int]) -> None:
     for p in pids:
-        try:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.kill(p, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass

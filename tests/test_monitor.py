@@ -512,4 +512,5 @@ def test_up_monitor_save_reads_back_and_changes_nothing(tmp_path, rerun_env):
     for rid in topo.follower_ids:
         assert "/" + M.estimate_path(rid) in stats
     run_sim(topo, tmp_path / "sim")
-    assert (tmp_path / "up" / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()
+    assert ((tmp_path / "up" / "timeseries.csv").read_bytes()
+            == (tmp_path / "sim" / "timeseries.csv").read_bytes())

@@ -45,7 +45,8 @@ def _assert_same_trajectories(a: Path, b: Path) -> float:
     return worst
 
 
-@pytest.mark.parametrize("path,duration", [(TRIANGLE, 20.0), (LARGE, 5.0)], ids=["triangle", "large"])
+@pytest.mark.parametrize("path,duration", [(TRIANGLE, 20.0), (LARGE, 5.0)],
+                         ids=["triangle", "large"])
 def test_lockstep_up_equals_sim(tmp_path, path, duration):
     if not path.exists():
         pytest.fail(f"{path} is missing")
@@ -56,7 +57,8 @@ def test_lockstep_up_equals_sim(tmp_path, path, duration):
     worst = _assert_same_trajectories(tmp_path / "up", tmp_path / "sim")
     assert worst <= 1e-9
     # bit-identical, in fact: the same floats cross the bus unchanged
-    assert (tmp_path / "up" / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()
+    assert ((tmp_path / "up" / "timeseries.csv").read_bytes()
+            == (tmp_path / "sim" / "timeseries.csv").read_bytes())
     s = res.summary
     assert s["mode"] == "up" and s["clock"] == "lockstep" and s["complete"] is True
     assert s["ticks"] == topo.ticks and s["recorded_ticks"] == topo.ticks + 1
@@ -89,7 +91,8 @@ def test_realtime_reports_deadlines_and_jitter(tmp_path):
     rt = res.summary["realtime"]
     assert res.summary["clock"] == "realtime"
     assert rt["deadline_miss_rate"] is not None and 0.0 <= rt["deadline_miss_rate"] <= 1.0
-    assert rt["tick_jitter_ms"]["p50"] is not None and rt["tick_jitter_ms"]["p99"] >= rt["tick_jitter_ms"]["p50"]
+    assert (rt["tick_jitter_ms"]["p50"] is not None
+            and rt["tick_jitter_ms"]["p99"] >= rt["tick_jitter_ms"]["p50"])
     # the record covers the run, tick by tick
     assert res.summary["recorded_ticks"] == topo.ticks + 1
     wall = res.summary["wall_time_s"]
@@ -98,8 +101,8 @@ def test_realtime_reports_deadlines_and_jitter(tmp_path):
 
 def _start_cli_up(tmp: Path, run_id: str, duration: float) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE), "--out", str(tmp), "--run-id", run_id,
-         "--duration", str(duration), "--no-progress"],
+        [sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE), "--out", str(tmp),
+         "--run-id", run_id, "--duration", str(duration), "--no-progress"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
 
@@ -121,7 +124,8 @@ def _roles(procs) -> list[str]:
     for p in procs:
         cmd = p.cmdline()
         mod = cmd[cmd.index("-m") + 1] if "-m" in cmd else ""
-        out.append(mod.rsplit(".", 1)[-1] + (":" + cmd[cmd.index("--robot") + 1] if "--robot" in cmd else ""))
+        out.append(mod.rsplit(".", 1)[-1]
+                   + (":" + cmd[cmd.index("--robot") + 1] if "--robot" in cmd else ""))
     return sorted(out)
 
 
@@ -130,7 +134,8 @@ def test_process_table_and_sigint(tmp_path):
     up = _start_cli_up(tmp_path, run_id, 600.0)
     try:
         procs = _wait_for_processes(run_id, 6, up)
-        assert _roles(procs) == ["plant", "robot:R0", "robot:R1", "robot:R2", "robot:R3", "supervisor"]
+        assert _roles(procs) == ["plant", "robot:R0", "robot:R1", "robot:R2", "robot:R3",
+                                 "supervisor"]
         # let it tick a little, then Ctrl-C
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not (tmp_path / "timeseries.csv").exists():
@@ -172,7 +177,8 @@ def test_robot_death_is_reported(tmp_path):
     up = _start_cli_up(tmp_path, run_id, 600.0)
     try:
         procs = _wait_for_processes(run_id, 6, up)
-        victim = next(p for p in procs if "--robot" in p.cmdline() and p.cmdline()[p.cmdline().index("--robot") + 1] == "R2")
+        victim = next(p for p in procs if "--robot" in p.cmdline()
+                      and p.cmdline()[p.cmdline().index("--robot") + 1] == "R2")
         time.sleep(1.0)
         victim.send_signal(signal.SIGKILL)
         _, err = up.communicate(timeout=20)
@@ -209,7 +215,8 @@ def test_peer_mode_equals_sim(tmp_path):
     assert res.error is None, res.error
     assert res.summary["complete"] is True
     run_sim(topo, tmp_path / "sim")
-    assert (tmp_path / "up" / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()
+    assert ((tmp_path / "up" / "timeseries.csv").read_bytes()
+            == (tmp_path / "sim" / "timeseries.csv").read_bytes())
     assert not run_processes(res.run_id)
 
 
@@ -230,8 +237,8 @@ def test_an_agent_that_raises_ends_its_robot_and_the_run(tmp_path):
     (src / "t.toml").write_text(text[:i] + 'agent = "broken.py:Broken"\n' + text[i:])
     run_id = f"t-raise-{os.getpid()}"
     up = subprocess.Popen(
-        [sys.executable, "-m", "swarmrt.cli", "up", str(src / "t.toml"), "--out", str(tmp_path / "run"),
-         "--run-id", run_id, "--duration", "30", "--no-progress"],
+        [sys.executable, "-m", "swarmrt.cli", "up", str(src / "t.toml"),
+         "--out", str(tmp_path / "run"), "--run-id", run_id, "--duration", "30", "--no-progress"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         _, err = up.communicate(timeout=120)
@@ -261,7 +268,8 @@ def test_two_runs_at_once_do_not_mix(tmp_path):
     topo = load_topology(TRIANGLE, ["sim.duration=4.0"])
     run_sim(topo, tmp_path / "sim")
     for name in ("a", "b"):
-        assert (tmp_path / name / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()
+        assert ((tmp_path / name / "timeseries.csv").read_bytes()
+                == (tmp_path / "sim" / "timeseries.csv").read_bytes())
         s = json.loads((tmp_path / name / "summary.json").read_text())
         ticks = topo.ticks + 1
         # every process heard exactly its own run's messages

@@ -45,10 +45,11 @@ def test_loss_on_real_processes_matches_sim_and_repeats(tmp_path):
     assert _metrics(s1) == _metrics(s2)
     assert s1["faults"]["total"] == s2["faults"]["total"]
     sim = run_sim(topo, tmp_path / "sim").summary
-    assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()
+    assert ((tmp_path / "a" / "timeseries.csv").read_bytes()
+            == (tmp_path / "sim" / "timeseries.csv").read_bytes())
     assert s1["faults"]["links"] == sim["faults"]["links"]
     # another seed gives other losses
-    topo3, s3 = _up(tmp_path / "c", [*ov, "sim.seed=2"], faults)
+    _topo3, s3 = _up(tmp_path / "c", [*ov, "sim.seed=2"], faults)
     assert s3["faults"]["total"]["dropped"] != total["dropped"]
 
 
@@ -65,7 +66,8 @@ def test_delay_and_topology_switch_on_real_processes(tmp_path):
     assert switch["carried_before"] == ["R0->R1", "R1->R2", "R2->R3"]
     assert switch["carried_after"] == ["R0->R1", "R0->R2", "R0->R3"]
     run_sim(topo, tmp_path / "sim")
-    assert (tmp_path / "up" / "timeseries.csv").read_bytes() == (tmp_path / "sim" / "timeseries.csv").read_bytes()
+    assert ((tmp_path / "up" / "timeseries.csv").read_bytes()
+            == (tmp_path / "sim" / "timeseries.csv").read_bytes())
 
 
 def test_crash_and_restart_of_a_follower(tmp_path):
@@ -84,7 +86,8 @@ def test_crash_and_restart_of_a_follower(tmp_path):
     run_sim(ref_topo, tmp_path / "ref")
     e_ref = total_error(load_timeseries(tmp_path / "ref" / "timeseries.csv"), ref_topo)
     hit = (t >= crash_t) & (t < crash_t + 2.0)
-    assert float(np.nanmax(np.abs(e[hit] - e_ref[hit]))) > 0.01  # the crash did disturb the formation
+    # the crash did disturb the formation
+    assert float(np.nanmax(np.abs(e[hit] - e_ref[hit]))) > 0.01
     pre = float(np.nanmax(e[(t >= crash_t - 5.0) & (t < crash_t)]))
     tail = t >= t[-1] - 5.0
     assert float(np.nanmax(e[tail])) < pre  # the formation error returns below its pre-crash level

@@ -22,6 +22,7 @@ tick (the first one counts), or a tick the plant has not published yet (real tim
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import queue
 import sys
@@ -145,7 +146,8 @@ class PlantProcess:
                 if recorder is not None:
                     recorder.close()
                 self._publish_stats(final=True, complete=complete)
-                self._event("run_end", detail={"complete": complete, "ticks": self.counters["ticks"]})
+                self._event("run_end",
+                            detail={"complete": complete, "ticks": self.counters["ticks"]})
                 time.sleep(0.05)  # let the last messages leave before the session closes
                 token.undeclare()
                 sub_cmd.undeclare()
@@ -156,7 +158,8 @@ class PlantProcess:
 
     # -- helpers -----------------------------------------------------------------------------
 
-    def _event(self, what: str, robot: str | None = None, detail: dict | None = None, t: float = 0.0):
+    def _event(self, what: str, robot: str | None = None, detail: dict | None = None,
+               t: float = 0.0):
         self._pub_event.put(
             messages.encode(
                 {"v": messages.SCHEMA_VERSION, "kind": "event", "t": t, "what": what,
@@ -420,17 +423,16 @@ class PlantProcess:
             counters["deadline_miss_rate"] = self.counters["deadline_misses"] / n
             counters["tick_jitter_ms"] = self.tick_jitter_ms.percentiles()
             counters["cmd_latency_ms"] = self.cmd_latency_ms.percentiles()
-        try:
+        with contextlib.suppress(Exception):  # best effort while shutting down
             self._pub_stats.put(
                 messages.encode({"v": messages.SCHEMA_VERSION, "kind": "stats", "id": "plant",
                                  "counters": counters})
             )
-        except Exception:  # best effort while shutting down
-            pass
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="swarmrt plant", description="Run the simulated plant on Zenoh.")
+    p = argparse.ArgumentParser(prog="swarmrt plant",
+                                description="Run the simulated plant on Zenoh.")
     add_common_args(p)
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")

@@ -195,7 +195,8 @@ class RobotProcess:
                 elif key.endswith("/estimate"):
                     subs.append(session.declare_subscriber(key, direct(self._on_estimate, fail)))
                 else:
-                    subs.append(session.liveliness().declare_subscriber(key, direct(self._on_alive, fail)))
+                    subs.append(session.liveliness().declare_subscriber(
+                        key, direct(self._on_alive, fail)))
             token = session.liveliness().declare_token(keys.alive(run, rid))
             try:
                 self._loop()
@@ -335,7 +336,8 @@ class RobotProcess:
         try:
             self._pub_stats.put(
                 messages.encode(
-                    {"v": messages.SCHEMA_VERSION, "kind": "stats", "id": self.id, "counters": counters}
+                    {"v": messages.SCHEMA_VERSION, "kind": "stats", "id": self.id,
+                     "counters": counters}
                 )
             )
         except Exception as exc:  # the session may already be closing; stats are best effort

@@ -113,7 +113,8 @@ class SupervisorProcess:
             pub_control = declare_publisher(session, keys.control(run), self.zopts)
             pub_event = self._pub_event = declare_publisher(session, keys.event(run), self.zopts)
             subs = [
-                session.liveliness().declare_subscriber(keys.all_alive(run), self._on("alive"), history=True),
+                session.liveliness().declare_subscriber(keys.all_alive(run), self._on("alive"),
+                                                        history=True),
                 session.declare_subscriber(keys.all_stats(run), self._on("stats")),
                 session.declare_subscriber(keys.event(run), self._on("event")),
                 # the clock comes every tick: handled on the Zenoh thread, no hand-over
@@ -144,7 +145,8 @@ class SupervisorProcess:
         return messages.encode({"v": messages.SCHEMA_VERSION, "kind": "event", "t": self.last_t,
                                 "what": what, "robot": robot, "detail": detail})
 
-    def _handle(self, kind: str, key: str, payload: bytes, sample_kind, delete, pub_event) -> dict | None:
+    def _handle(self, kind: str, key: str, payload: bytes, sample_kind, delete,
+                pub_event) -> dict | None:
         if kind == "alive":
             proc = keys.last_chunk(key)
             self._crash_bookkeeping(proc, lost=sample_kind == delete)
@@ -212,7 +214,8 @@ class SupervisorProcess:
                 self.down_for_good.add(f.robot)
             self.ordered[f.robot] = self.last_t
             pub_event.put(self._event_bytes(
-                "crash_order", f.robot, {"restart": bool(f.restart), "restart_after": f.restart_after}))
+                "crash_order", f.robot,
+                {"restart": bool(f.restart), "restart_after": f.restart_after}))
 
     def _loop(self, delete, pub_event) -> dict | None:
         while not self.stop.is_set():
@@ -279,7 +282,8 @@ class SupervisorProcess:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="swarmrt supervisor", description="Supervise a swarm run on Zenoh.")
+    p = argparse.ArgumentParser(prog="swarmrt supervisor",
+                                description="Supervise a swarm run on Zenoh.")
     add_common_args(p)
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
@@ -288,7 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     install_stop_handlers(stop)
     watch_parent(stop)
     topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
-    proc = SupervisorProcess(topo, ns.topology, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock, stop)
+    proc = SupervisorProcess(topo, ns.topology, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
+                             stop)
     return proc.run()
 
 

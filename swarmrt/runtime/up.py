@@ -13,6 +13,7 @@ run with an error naming it and how it died (exit code or signal).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -113,7 +114,8 @@ class Launcher:
 
     # -- spawning ------------------------------------------------------------------------------
 
-    def _spawn(self, name: str, role: str, module: str, args: list[str], stdin=subprocess.DEVNULL) -> Child:
+    def _spawn(self, name: str, role: str, module: str, args: list[str],
+               stdin=subprocess.DEVNULL) -> Child:
         log = self.run_dir / "logs" / f"{name}.log"
         env = dict(os.environ)
         env[PARENT_ENV] = str(os.getpid())
@@ -203,8 +205,9 @@ class Launcher:
 
     def _spawn_robot(self, rid: str, rejoin: bool = False) -> Child:
         assert self._zopts is not None
-        args = self._common(self._zopts) + ["--robot", rid, "--clock", self.opts.clock]
-        return self._spawn(rid, "robot", "swarmrt.runtime.robot", args + (["--rejoin"] if rejoin else []))
+        args = [*self._common(self._zopts), "--robot", rid, "--clock", self.opts.clock]
+        return self._spawn(rid, "robot", "swarmrt.runtime.robot",
+                           args + (["--rejoin"] if rejoin else []))
 
     def _start_monitor(self, z: ZenohOptions) -> None:
         """``swarmrt monitor`` as a child, subscribed before the plant starts ticking. It only
@@ -239,8 +242,10 @@ class Launcher:
         advance, it takes over within milliseconds instead of a cold start (~1 s of imports)."""
         assert self._zopts is not None
         n = sum(1 for c in [*self.children.values(), *self.retired] if c.name.startswith(f"{rid}~"))
-        args = self._common(self._zopts) + ["--robot", rid, "--clock", self.opts.clock, "--standby"]
-        self._spawn(f"{rid}~spare{n + 1}", "spare", "swarmrt.runtime.robot", args, stdin=subprocess.PIPE)
+        args = [*self._common(self._zopts), "--robot", rid, "--clock", self.opts.clock,
+                "--standby"]
+        self._spawn(f"{rid}~spare{n + 1}", "spare", "swarmrt.runtime.robot", args,
+                    stdin=subprocess.PIPE)
 
     def _spares_needed(self) -> dict[str, int]:
         """Robot → how many times it will be restarted (``crash`` faults and expanded ``chaos``
@@ -259,12 +264,11 @@ class Launcher:
         old = self.children[rid]
         self.retired.append(old)
         if old.proc.stdin is not None:  # a spare's pipe: no fd left open per restart
-            try:
+            with contextlib.suppress(OSError):
                 old.proc.stdin.close()
-            except OSError:
-                pass
         spare = next((c for n, c in self.children.items()
-                      if c.role == "spare" and n.startswith(f"{rid}~") and c.proc.poll() is None), None)
+                      if c.role == "spare" and n.startswith(f"{rid}~")
+                      and c.proc.poll() is None), None)
         if spare is None or spare.proc.stdin is None:
             self._spawn_robot(rid, rejoin=True)
             return
@@ -291,10 +295,8 @@ class Launcher:
                 continue
             child.killed_by_order = True
             self.token_gone[str(robot)].clear()
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 child.proc.send_signal(signal.SIGKILL)
-            except ProcessLookupError:
-                pass
             if detail.get("restart"):
                 after = float(detail.get("restart_after") or 0.0)
                 # the robot id, not child.name: a spare that took over keeps its own name
@@ -303,10 +305,8 @@ class Launcher:
         for r in due:
             restarts.remove(r)
             old = self.children[r[1]]
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 old.proc.wait(timeout=1.0)
-            except subprocess.TimeoutExpired:
-                pass
             # the old token must be gone (on the router) before the spare declares the same
             # key: else no one is told of the crash — the plant waits in lockstep for a command
             # the spare, which missed that tick's pose, never sends
@@ -319,10 +319,8 @@ class Launcher:
         for n in names:
             c = self.children.get(n)
             if c is not None and c.proc.poll() is None:
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     c.proc.send_signal(sig)
-                except ProcessLookupError:
-                    pass
 
     def watch(self, progress: Progress | None) -> str | None:
         """Block until the supervisor exits; return an error message or None."""
@@ -387,10 +385,8 @@ class Launcher:
                           f"{exc}") from None
 
         def on_clock(sample) -> None:
-            try:
+            with contextlib.suppress(messages.BadMessage):
                 clock_t[0] = messages.decode(sample.payload.to_bytes(), "clock")["t"]
-            except messages.BadMessage:
-                pass
 
         def on_event(sample) -> None:
             try:
@@ -429,10 +425,8 @@ class Launcher:
                 mon.proc.send_signal(signal.SIGTERM)
         for c in self.children.values():
             if c.role == "spare" and c.proc.stdin is not None:
-                try:
+                with contextlib.suppress(OSError):
                     c.proc.stdin.close()  # an unused spare ends on end of input
-                except OSError:
-                    pass
         order = [n for n, c in self.children.items() if c.role in ("robot", "spare")]
         order += ["plant", "supervisor", "monitor"]
         self._signal(order, signal.SIGTERM)
@@ -441,27 +435,19 @@ class Launcher:
             c = self.children.get(n)
             if c is None:
                 continue
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 c.proc.wait(timeout=max(0.01, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
         router = self.children.get("router")
         if router is not None and router.proc.poll() is None:
             router.proc.send_signal(signal.SIGTERM)
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 router.proc.wait(timeout=1.0)
-            except subprocess.TimeoutExpired:
-                pass
         if self.pgid is not None:
-            try:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.pgid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
         for c in [*self.children.values(), *self.retired]:
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 c.proc.wait(timeout=1.0)
-            except subprocess.TimeoutExpired:
-                pass
 
 
 def run_up(
@@ -498,4 +484,5 @@ def run_up(
     pids = {n: c.proc.pid for n, c in launcher.children.items()}
     if summary is None and error is None:
         error = f"the run ended without a summary; see {Path(run_dir) / 'logs'}"
-    return UpResult(run_dir=Path(run_dir), run_id=launcher.run_id, summary=summary, pids=pids, error=error)
+    return UpResult(run_dir=Path(run_dir), run_id=launcher.run_id, summary=summary, pids=pids,
+                    error=error)
