@@ -21,25 +21,32 @@ async def _pump(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, dela
     q: asyncio.Queue[tuple[float, bytes]] = asyncio.Queue()
 
     async def read() -> None:
-        while data := await reader.read(65536):
-            q.put_nowait((time.monotonic() + delay_s, data))
+        try:
+            while data := await reader.read(65536):
+                q.put_nowait((time.monotonic() + delay_s, data))
+        except (ConnectionError, OSError):
+            # a reset (a socket closed with unread input sends RST): what was read before it
+            # is still delivered, as a delay line would. Dropping it lost a robot's final
+            # counters (sent just before it closed) and failed test_relay in CI with "drop 0.16"
+            pass
         q.put_nowait((time.monotonic() + delay_s, b""))
 
     async def write() -> None:
-        while True:
-            due, data = await q.get()
-            wait = due - time.monotonic()
-            if wait > 0:
-                await asyncio.sleep(wait)
-            if not data:
-                break
-            writer.write(data)
-            await writer.drain()
+        try:
+            while True:
+                due, data = await q.get()
+                wait = due - time.monotonic()
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                if not data:
+                    break
+                writer.write(data)
+                await writer.drain()
+        except (ConnectionError, OSError):
+            pass  # the far side is gone: nothing more can be delivered
 
     try:
         await asyncio.gather(read(), write())
-    except (ConnectionError, OSError):
-        pass
     finally:
         writer.close()
 

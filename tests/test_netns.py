@@ -208,8 +208,11 @@ def _link(run: NetRun, src: str = "R2", dst: str = "R3") -> tuple[float, dict]:
     Arrived = ``wall_latency_ms.n``: every estimate of ``src`` that reached ``dst``'s process
     (the link counter ``arrived`` counts only those that also pass the tick checks: with its
     poses lost too, a robot drops an estimate more than one tick ahead of its newest pose)."""
-    published = run.final(src)["ticks"] + 1  # tick −1 (initial message) and one per step
-    lat = run.final(dst)["links"][f"{src}->{dst}"]["wall_latency_ms"]
+    src_c, dst_c = run.final(src), run.final(dst)
+    # counters of a moment before the end would count a second of messages as lost
+    assert src_c["final"] and dst_c["final"], f"the final counters of {src} or {dst} never came"
+    published = src_c["ticks"] + 1  # tick −1 (initial message) and one per step
+    lat = dst_c["links"][f"{src}->{dst}"]["wall_latency_ms"]
     return 1.0 - lat["n"] / published, lat
 
 
