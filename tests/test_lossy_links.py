@@ -157,3 +157,13 @@ def test_realtime_plant_repeats_tick_0_to_robots_that_have_not_answered(tmp_path
     plant._await_first_commands(latest, arrived_k, time.perf_counter())
     assert time.monotonic() - t0 < FIRST_POSE_RESEND_S
     assert plant.counters["first_pose_resent"] == resent
+
+
+@pytest.mark.parametrize(("clock", "warned"), [("lockstep", True), ("realtime", False)])
+def test_lockstep_plant_on_udp_warns(tmp_path, capsys, clock, warned):
+    topo = load_topology(TRIANGLE)
+    opts = ZenohOptions(connect=("udp/127.0.0.1:9",), connect_timeout_s=0)  # nobody there
+    plant = PlantProcess(topo, "x", tmp_path, opts, clock)
+    with pytest.raises(Exception, match="Unable to connect"):
+        plant.run()
+    assert ("lockstep over UDP stops for good" in capsys.readouterr().err) is warned

@@ -44,6 +44,7 @@ from swarmrt.runtime.zconfig import (
     direct,
     open_session,
     report_failure,
+    unreliable_links,
 )
 from swarmrt.topology import Topology, load_topology
 
@@ -117,6 +118,10 @@ class PlantProcess:
 
         self._delete = zenoh.SampleKind.DELETE
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.clock == "lockstep" and unreliable_links(self.zopts):
+            print("plant: warning: lockstep over UDP stops for good at the first message the "
+                  "link loses (Zenoh does not retransmit on UDP); use TCP, TLS or QUIC, or "
+                  "--clock realtime", file=sys.stderr, flush=True)
         session = open_session(self.zopts)
         recorder = None
         complete = False
