@@ -85,18 +85,19 @@ def test_undeclared_publisher_delivers(tmp_path):
         session.close()
 
 
-def _robot(clock: str) -> RobotProcess:
+def _robot_past_tick_0(clock: str) -> tuple[RobotProcess, bytes]:
+    """The leader (it hears nobody) after its pose of tick 0 and its step; and that pose."""
     topo = load_topology(TRIANGLE)
-    r = RobotProcess(topo, "R0", "x", NOWHERE, clock=clock)  # the leader hears nobody
+    r = RobotProcess(topo, "R0", "x", NOWHERE, clock=clock)
     r._pub_est, r._pub_cmd = Sent(), Sent()
-    return r
-
-
-def test_realtime_robot_answers_a_repeated_first_pose_again():
-    r = _robot("realtime")
     pose0 = messages.pose("R0", 0, 0.0, (23.0, 25.0, 0.0))
     r._handle_pose(pose0)
     r._try_step()
+    return r, pose0
+
+
+def test_realtime_robot_answers_a_repeated_first_pose_again():
+    r, pose0 = _robot_past_tick_0("realtime")
     assert r.counters["ticks"] == 1 and len(r._pub_cmd.items) == 1
     first = r._pub_cmd.items[0]
     assert messages.decode(first, "cmd")["k"] == 0
@@ -115,10 +116,7 @@ def test_realtime_robot_answers_a_repeated_first_pose_again():
 
 
 def test_lockstep_robot_drops_a_repeated_pose():
-    r = _robot("lockstep")
-    pose0 = messages.pose("R0", 0, 0.0, (23.0, 25.0, 0.0))
-    r._handle_pose(pose0)
-    r._try_step()
+    r, pose0 = _robot_past_tick_0("lockstep")
     r._handle_pose(pose0)
     assert r.counters["dropped_stale"] == 1 and r.counters["answered_again"] == 0
     assert len(r._pub_cmd.items) == 1

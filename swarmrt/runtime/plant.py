@@ -235,7 +235,10 @@ class PlantProcess:
             messages.encode({"v": messages.SCHEMA_VERSION, "kind": "clock", "k": k, "t": t,
                              "live": sorted(self.expected)})
         )
-        for rid in self.ids:
+        self._publish_poses(self.ids, k, t)
+
+    def _publish_poses(self, rids, k: int, t: float) -> None:
+        for rid in rids:
             self._pub_pose[rid].put(messages.pose(rid, k, t, self.plant.poses[rid]))
 
     # -- lockstep ----------------------------------------------------------------------------
@@ -385,8 +388,7 @@ class PlantProcess:
             if not waiting:
                 return
             if now >= resend_at:
-                for rid in waiting:
-                    self._pub_pose[rid].put(messages.pose(rid, 0, 0.0, self.plant.poses[rid]))
+                self._publish_poses(waiting, 0, 0.0)
                 self.counters["first_pose_resent"] += len(waiting)
                 resend_at = now + FIRST_POSE_RESEND_S
             self._drain_realtime(0.01, latest, arrived_k, sent_at, 0)

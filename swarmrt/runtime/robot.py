@@ -234,7 +234,7 @@ class RobotProcess:
             self.counters["dropped_bad"] += 1
             return
         k, newest = m["k"], self._pose_k
-        if k == 0 == self._last_k and self.clock == "realtime" and self._first_cmd is not None:
+        if k == 0 == self._last_k and self.clock == "realtime":  # _first_cmd is set
             # the real-time plant repeats tick 0 until it has this robot's answer: the answer
             # was lost, send it again (the same command: the agent does not step twice)
             self._pub_cmd.put(self._first_cmd)
