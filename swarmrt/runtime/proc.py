@@ -25,9 +25,9 @@ from pathlib import Path
 
 from swarmrt.runtime.zconfig import (
     DEFAULT_CONNECT_TIMEOUT_S,
-    DEFAULT_LEASE_MS,
     TlsFiles,
     ZenohOptions,
+    default_lease_ms,
 )
 
 PARENT_ENV = "SWARMRT_PARENT_PID"
@@ -99,9 +99,10 @@ def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> 
     p.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config as the base")
     p.add_argument("--connect-timeout", type=float, default=DEFAULT_CONNECT_TIMEOUT_S,
                    help="seconds a client retries its endpoints before failing (0: at once)")
-    p.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS,
+    p.add_argument("--lease-ms", type=int, default=None,
                    help="transport lease: a peer that hears nothing from this process for this "
-                        "long drops its session (raise it on lossy links)")
+                        "long drops its session (default: 600000 in lockstep and for a router, "
+                        "1000 in real time; raise it on lossy links)")
     g = p.add_argument_group("closed swarm (mutual TLS, user/password, access control)")
     g.add_argument("--secure", type=Path, default=None, metavar="DIR",
                    help="certificates from `swarmrt certs DIR`: this process's by its role")
@@ -133,7 +134,8 @@ def zenoh_options(ns: argparse.Namespace) -> ZenohOptions:
         listen=tuple(ns.listen),
         config_file=ns.zenoh_config,
         connect_timeout_s=ns.connect_timeout,
-        lease_ms=ns.lease_ms,
+        lease_ms=(ns.lease_ms if ns.lease_ms is not None
+                  else default_lease_ms(getattr(ns, "clock", None))),
         tls=tls,
         secure_dir=ns.secure,
         identity=identity,

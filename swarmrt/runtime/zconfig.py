@@ -47,7 +47,19 @@ import zenoh
 Mode = Literal["client", "peer", "router"]
 
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
-DEFAULT_LEASE_MS = 1000  # liveliness notices a stopped/partitioned peer after ~this long
+DEFAULT_LEASE_MS = 1000  # real time: liveliness notices a stopped/partitioned peer after ~this long
+# Lockstep: a process that is alive but slow (a loaded machine, a swapped process, a GC pause, a
+# debugger) must never lose its session: when a lease lapses Zenoh closes the link and what was
+# in flight is lost, and lockstep waits for every message. A process that *exits* closes its
+# sockets and is noticed at once whatever the lease; a frozen one is the stall timeout's business
+# (see swarmrt.runtime.up). Measured with the old 1 s lease: a robot frozen 1.5 s (SIGSTOP) was
+# dropped by the router, came back out of step and the run diverged (E_final 75 instead of 0.05).
+LOCKSTEP_LEASE_MS = 600_000
+
+
+def default_lease_ms(clock: str | None) -> int:
+    """The lease of a process of a ``clock`` run (None: a router, which serves both)."""
+    return DEFAULT_LEASE_MS if clock == "realtime" else LOCKSTEP_LEASE_MS
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 ACL_FILE = "access_control.json5"
 

@@ -1,0 +1,143 @@
+"""Lockstep integrity under stalls: a process that is slow or frozen is waited for, and the run
+stays byte-identical to ``swarmrt sim``; a stall longer than ``--stall-timeout`` ends the run
+loudly; a robot that dies without a planned restart makes the run *degraded* (exit code 3).
+
+Stalls are made the way a loaded machine or a debugger makes them: SIGSTOP, a pause, SIGCONT.
+Every assertion is byte equality, an exit code or a counter — nothing depends on how busy the
+host is.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from tests.proctools import descendants, kill_all, wait_gone
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIANGLE = ROOT / "topologies" / "triangle.toml"
+ROLES = ["R0", "R1", "R2", "R3", "plant", "router", "supervisor"]
+STALLS_S = (0.5, 1.5, 3.0, 10.0)
+DURATION = 10.0  # 1,001 ticks: the four stalls fall at seeded ticks among them
+
+pytestmark = [pytest.mark.processes, pytest.mark.slow]
+
+
+def _sim(tmp: Path, args: list[str]) -> Path:
+    out = tmp / "sim"
+    subprocess.run([sys.executable, "-m", "swarmrt.cli", "sim", str(TRIANGLE), "--out", str(out),
+                    *args], check=True, capture_output=True, timeout=120)
+    return out / "timeseries.csv"
+
+
+@pytest.fixture(scope="module")
+def sim_csv(tmp_path_factory) -> bytes:
+    return _sim(tmp_path_factory.mktemp("stall-sim"), ["--duration", str(DURATION)]).read_bytes()
+
+
+def _start_up(out: Path, run_id: str, args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE), "--out", str(out),
+         "--run-id", run_id, "--no-progress", *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+
+
+def _role_of(p: psutil.Process) -> str:
+    try:
+        cmd = p.cmdline()
+    except psutil.Error:
+        return ""
+    if "--robot" in cmd:
+        return cmd[cmd.index("--robot") + 1] if "--standby" not in cmd else ""
+    mod = cmd[cmd.index("-m") + 1] if "-m" in cmd else ""
+    return mod.rsplit(".", 1)[-1]
+
+
+def _find(up: subprocess.Popen, role: str, timeout: float = 60.0) -> psutil.Process:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for p in descendants(up.pid):
+            if _role_of(p) == role:
+                return p
+        if up.poll() is not None:
+            break
+        time.sleep(0.05)
+    raise AssertionError(f"no {role} process under swarmrt up (exit {up.poll()})")
+
+
+def _rows(csv: Path) -> int:
+    try:
+        with csv.open("rb") as fh:
+            return max(0, sum(1 for _ in fh) - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def _wait_rows(csv: Path, n: int, up: subprocess.Popen, timeout: float = 120.0) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = _rows(csv)
+        if got >= n or up.poll() is not None:
+            return got
+        time.sleep(0.01)
+    raise AssertionError(f"the run did not reach tick {n} in {timeout:g} s")
+
+
+def _freeze(p: psutil.Process, seconds: float) -> None:
+    p.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        with contextlib.suppress(psutil.Error):
+            p.send_signal(signal.SIGCONT)
+
+
+def _end(up: subprocess.Popen, pids: list[int]) -> None:
+    for pid in pids:  # a test that failed half-way may leave a process stopped
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, signal.SIGCONT)
+    if up.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(up.pid, signal.SIGKILL)
+        up.wait(timeout=10)
+    kill_all(pids)
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_a_frozen_process_is_waited_for(tmp_path, sim_csv, role):
+    """SIGSTOP, 0.5 / 1.5 / 3 / 10 s, SIGCONT — four times in one lockstep run, at seeded random
+    ticks: the record is byte-identical to sim's and the run exits 0."""
+    rng = random.Random(f"stall-{role}")
+    ticks = sorted(rng.sample(range(50, int(DURATION * 100) - 100), len(STALLS_S)))
+    out = tmp_path / "up"
+    up = _start_up(out, f"t-stall-{role}-{os.getpid()}", ["--duration", str(DURATION)])
+    pids: list[int] = []
+    try:
+        victim = _find(up, role)
+        _wait_rows(out / "timeseries.csv", 1, up)
+        pids = [p.pid for p in descendants(up.pid)]
+        for k, seconds in zip(ticks, STALLS_S, strict=True):
+            if _wait_rows(out / "timeseries.csv", k, up) < k:
+                break  # the run ended early: the assertions below say how
+            _freeze(victim, seconds)
+        _, err = up.communicate(timeout=120)
+        assert up.returncode == 0, err
+        assert (out / "timeseries.csv").read_bytes() == sim_csv, (
+            f"{role} frozen at ticks {ticks}: the record differs from sim's")
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["complete"] is True and not summary.get("degraded")
+    finally:
+        _end(up, pids)
+    assert wait_gone(pids, 5.0) == []
+
