@@ -299,6 +299,9 @@ def up(
         "small swarms, slower from ~16 robots (docs/benchmarks.md)"))] = "client",
     start_timeout: Annotated[float, typer.Option(
         help="Seconds the plant waits for every robot at the start")] = 30.0,
+    stall_timeout: Annotated[float, typer.Option(
+        help="End the run (exit 1, complete false) when it has not advanced for this many "
+             "seconds (a frozen or hung process); 0: wait for ever")] = 120.0,
     secure: Annotated[Path | None, typer.Option(
         help="Closed swarm: certificates of `swarmrt certs DIR` (mutual TLS + access control)",
     )] = None,
@@ -334,6 +337,8 @@ def up(
         raise fail(f"--zenoh-config {zenoh_config}: file not found")
     if zmode not in ("client", "peer"):
         raise fail(f"--zmode {zmode!r}: use client or peer")
+    if start_timeout < 0 or stall_timeout < 0:
+        raise fail("--start-timeout and --stall-timeout are seconds ≥ 0")
     if zmode == "peer" and (secure is not None or connect or zenoh_config is not None):
         raise fail("--zmode peer is for the run's own router: drop --secure/--connect/"
                    "--zenoh-config (peers would bypass the router's access control)")
@@ -353,6 +358,7 @@ def up(
                            config_file=zenoh_config),
         peers=zmode == "peer",
         start_timeout=start_timeout,
+        stall_timeout=stall_timeout,
         overrides=tuple(overrides),
         faults=tuple(fault or ()),
         monitor=monitor,
@@ -377,11 +383,22 @@ def up(
             )
         if topo.faults:
             console.print(fault_line(result.summary), highlight=False)
+        for lost in result.summary.get("lost") or []:
+            console.print(
+                f"degraded: robot {lost['robot']} (pid {lost.get('pid')}) {lost.get('how')} at "
+                f"tick {lost.get('tick')} (t = {lost.get('t', 0):g} s), no restart planned; "
+                f"{lost.get('missed_ticks')} ticks recorded without it",
+                highlight=False, markup=False,
+            )
         if report:
             write_report(result.run_dir, topo)
     console.print(f"run folder: {result.run_dir} (run id {result.run_id})", highlight=False)
     if result.error:
         raise fail(result.error, code=1)
+    if result.summary is not None and result.summary.get("degraded"):
+        from swarmrt.runtime.up import EXIT_DEGRADED
+
+        raise typer.Exit(EXIT_DEGRADED)
 
 
 def _check_secure_dir(secure: Path, topo: Topology) -> Path:

@@ -141,3 +141,68 @@ def test_a_frozen_process_is_waited_for(tmp_path, sim_csv, role):
         _end(up, pids)
     assert wait_gone(pids, 5.0) == []
 
+
+def test_a_stall_beyond_the_stall_timeout_ends_the_run_loudly(tmp_path):
+    out = tmp_path / "up"
+    up = _start_up(out, f"t-stalltimeout-{os.getpid()}",
+                   ["--duration", "600", "--stall-timeout", "5"])
+    pids: list[int] = []
+    try:
+        victim = _find(up, "R2")
+        _wait_rows(out / "timeseries.csv", 200, up)
+        pids = [p.pid for p in descendants(up.pid)]
+        victim.send_signal(signal.SIGSTOP)
+        t0 = time.monotonic()
+        try:
+            _, err = up.communicate(timeout=30)
+        finally:
+            with contextlib.suppress(psutil.Error):
+                victim.send_signal(signal.SIGCONT)
+        took = time.monotonic() - t0
+        assert up.returncode not in (0, None)
+        assert took < 6.0, f"ended {took:.1f} s after the stall began"
+        assert "R2" in err and "stall" in err.lower(), err
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["complete"] is False
+        assert "R2" in summary.get("error", ""), summary.get("error")
+    finally:
+        _end(up, pids)
+    assert wait_gone(pids, 5.0) == []
+
+
+def test_an_unplanned_death_is_degraded(tmp_path):
+    out = tmp_path / "up"
+    up = _start_up(out, f"t-degraded-{os.getpid()}", ["--duration", "8"])
+    pids: list[int] = []
+    try:
+        victim = _find(up, "R2")
+        _wait_rows(out / "timeseries.csv", 300, up)
+        pids = [p.pid for p in descendants(up.pid)]
+        victim.send_signal(signal.SIGKILL)
+        stdout, err = up.communicate(timeout=120)
+        assert up.returncode == 3, err  # EXIT_DEGRADED
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["degraded"] is True
+        (lost,) = summary["lost"]
+        assert lost["robot"] == "R2" and "SIGKILL" in lost["how"]
+        assert 300 <= lost["tick"] <= 800 and lost["missed_ticks"] == 801 - lost["tick"]
+        assert "degraded" in stdout and "R2" in stdout
+        assert "robot R2" in err and "SIGKILL" in err  # said when it happens, too
+    finally:
+        _end(up, pids)
+    assert wait_gone(pids, 5.0) == []
+
+
+def test_a_planned_crash_with_restart_is_not_degraded(tmp_path):
+    out = tmp_path / "up"
+    up = _start_up(out, f"t-planned-{os.getpid()}",
+                   ["--duration", "8", "--fault", "crash robot=R2 at=3 restart=true"])
+    try:
+        _, err = up.communicate(timeout=120)
+        assert up.returncode == 0, err
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["complete"] is True and summary["degraded"] is False
+        assert [c["robot"] for c in summary["faults"]["crashes"]] == ["R2"]
+    finally:
+        _end(up, [])
+

@@ -172,25 +172,6 @@ def test_sigkill_of_up_leaves_no_orphans(tmp_path):
     assert not run_processes(run_id)
 
 
-def test_robot_death_is_reported(tmp_path):
-    run_id = f"t-death-{os.getpid()}"
-    up = _start_cli_up(tmp_path, run_id, 600.0)
-    try:
-        procs = _wait_for_processes(run_id, 6, up)
-        victim = next(p for p in procs if "--robot" in p.cmdline()
-                      and p.cmdline()[p.cmdline().index("--robot") + 1] == "R2")
-        time.sleep(1.0)
-        victim.send_signal(signal.SIGKILL)
-        _, err = up.communicate(timeout=20)
-        assert up.returncode == 1
-        assert "robot R2" in err and "SIGKILL" in err
-        assert wait_gone([p.pid for p in procs], 3.0) == []
-    finally:
-        kill_all([p.pid for p in run_processes(run_id)])
-        if up.poll() is None:
-            up.kill()
-
-
 def test_a_fault_free_robot_process_does_not_load_numpy():
     """numpy is ~11 MB of a robot's RSS (issue 7: ≤ 60 MB); only seeded link faults need it."""
     code = (

@@ -9,9 +9,18 @@ is a *deadline miss*, and the plant holds the robot's last command.
 
 Expected robots: all of them at the start (the plant waits for every robot's liveliness token
 and the supervisor's before tick 0, up to ``--start-timeout`` seconds, then fails naming who is
-missing); a robot whose
-token disappears is no longer waited for and its command becomes (0, 0) (a motor watchdog); a
-robot that sends a command again is expected again from then on.
+missing). A robot is no longer waited for, and its command becomes (0, 0) (a motor watchdog),
+once its process is known to be gone: with ``--membership liveliness`` (roles started by hand)
+when its liveliness token disappears — its process exited, or was silent for a whole lease
+(10 min in lockstep) — and with ``--membership launcher`` (``swarmrt up``, which knows its
+children's pids) only when the supervisor relays the launcher's word that the process exited
+(``member_exit`` on the control key). A robot that sends a command again is expected again from
+then on.
+
+Stalls: a lockstep tick that waits longer than ``--stall-timeout`` seconds for its commands ends
+the run — a ``stall`` event naming the robots waited for, ``run_end`` with ``complete: false``
+and that reason, exit code :data:`EXIT_STALLED`. A slow or frozen robot is never dropped from a
+lockstep run: it is waited for, or the run says it could not be.
 
 Hostile input (counted, never fatal): ``dropped_bad`` — not a valid cmd message, or a cmd whose
 ``id`` is not the robot its key names (or no robot of the run); ``dropped_stale`` — a valid cmd
@@ -37,7 +46,13 @@ from swarmrt.messages import BadMessage
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
 from swarmrt.runtime.histogram import Histogram
-from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
+from swarmrt.runtime.proc import (
+    add_common_args,
+    exit_now,
+    install_stop_handlers,
+    watch_parent,
+    zenoh_options,
+)
 from swarmrt.runtime.zconfig import (
     ZenohOptions,
     declare_publisher,
@@ -49,6 +64,8 @@ from swarmrt.runtime.zconfig import (
 from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
+EXIT_STALLED = 5
+DEFAULT_STALL_TIMEOUT_S = 120.0
 FIRST_POSE_RESEND_S = 0.2  # real time: tick 0's pose again to a robot that has not answered it
 SUPERVISOR = "supervisor"  # its liveliness token's name (keys.alive(run, "supervisor"))
 
@@ -64,8 +81,12 @@ class PlantProcess:
         start_timeout: float = 30.0,
         stop: threading.Event | None = None,
         base_dir: Path | None = None,
+        membership: str = "liveliness",
+        stall_timeout: float = DEFAULT_STALL_TIMEOUT_S,
     ):
         self.topology = topology
+        self.membership = membership  # who says a robot's process is gone (module docstring)
+        self.stall_timeout = stall_timeout  # 0: wait for ever
         self.base_dir = base_dir  # where ``file.py:Class`` agents are found (the topology's folder)
         self.run_id = keys.check_run_id(run_id)
         self.run_dir = Path(run_dir)
@@ -88,7 +109,12 @@ class PlantProcess:
             "deadline_misses": 0,
             "deadline_misses_by_robot": dict.fromkeys(self.ids, 0),
             "first_pose_resent": 0,
+            # robot → ticks recorded without its command (its process gone), and the first such
+            # tick of its latest loss
+            "absent_ticks_by_robot": dict.fromkeys(self.ids, 0),
+            "lost_at_tick": {},
         }
+        self.stalled: dict[str, Any] | None = None  # why the run ended early, if it stalled
         # bounded memory and constant cost over hours of real time (see runtime/histogram.py)
         self.tick_jitter_ms = Histogram()
         self.cmd_latency_ms = Histogram()
@@ -113,6 +139,14 @@ class PlantProcess:
     def _on_alive(self, sample) -> None:
         self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
 
+    def _on_control(self, sample) -> None:
+        try:
+            m = messages.decode(sample.payload.to_bytes(), "event")
+        except BadMessage:
+            return  # the supervisor's orders only; anything else is not for the plant
+        if m["what"] == "member_exit" and m["robot"] in self.plant.poses:
+            self.q.put(("exit", m["robot"]))
+
     def run(self) -> int:
         import zenoh
 
@@ -132,6 +166,10 @@ class PlantProcess:
             sub_alive = session.liveliness().declare_subscriber(
                 keys.all_alive(run), direct(self._on_alive, fail), history=True
             )
+            subs = [sub_cmd, sub_alive]
+            if self.membership == "launcher":
+                subs.append(session.declare_subscriber(keys.control(run),
+                                                       direct(self._on_control, fail)))
             self._pub_pose = {rid: declare_publisher(session, keys.pose(run, rid), self.zopts)
                               for rid in self.ids}
             self._pub_clock = declare_publisher(session, keys.clock(run), self.zopts)
@@ -151,15 +189,19 @@ class PlantProcess:
                 if recorder is not None:
                     recorder.close()
                 self._publish_stats(final=True, complete=complete)
-                self._event("run_end",
-                            detail={"complete": complete, "ticks": self.counters["ticks"]})
+                end = {"complete": complete, "ticks": self.counters["ticks"]}
+                if self.stalled is not None:
+                    end.update(reason=self.stalled["reason"], waiting=self.stalled["waiting"])
+                self._event("run_end", detail=end)
                 time.sleep(0.05)  # let the last messages leave before the session closes
                 token.undeclare()
-                sub_cmd.undeclare()
-                sub_alive.undeclare()
+                for sub in subs:
+                    sub.undeclare()
         finally:
             session.close()
-        return 1 if self.failures else 0
+        if self.failures:
+            return 1
+        return EXIT_STALLED if self.stalled is not None else 0
 
     # -- helpers -----------------------------------------------------------------------------
 
@@ -180,10 +222,18 @@ class PlantProcess:
             return
         if kind == self._delete:
             self.alive.discard(rid)
-            self.expected.discard(rid)
-            self.plant.set_command(rid, 0.0, 0.0)
+            if self.membership == "liveliness":
+                self._robot_gone(rid)
         else:
             self.alive.add(rid)
+
+    def _robot_gone(self, rid: str) -> None:
+        """``rid``'s process is gone: no longer waited for, driven with (0, 0)."""
+        if rid in self.expected:
+            self.expected.discard(rid)
+            k = getattr(self, "_k", 0)  # the first tick recorded without it
+            self.counters["lost_at_tick"][rid] = k + 1 if rid in getattr(self, "_got", ()) else k
+        self.plant.set_command(rid, 0.0, 0.0)
 
     def _wait_for_robots(self) -> bool:
         deadline = time.monotonic() + self.start_timeout
@@ -268,9 +318,15 @@ class PlantProcess:
                 if kind == "alive":
                     self._handle_alive(*payload)
                     self._finish_ticks()
+                elif kind == "exit":
+                    self._robot_gone(payload)
+                    self._finish_ticks()
                 elif kind == "cmd":  # queued before lockstep began
                     self._lockstep_cmd(*payload[:2])
                 now = time.monotonic()
+                if self._stalled(now):
+                    self._closing = True
+                    return False
                 if now - last_stats > 1.0:
                     self._publish_stats(final=False, complete=False)
                     last_stats = now
@@ -278,7 +334,20 @@ class PlantProcess:
             self._closing = True
         return True
 
+    def _stalled(self, now: float) -> bool:
+        """Has tick k waited longer than the stall timeout? Then say so, loudly, and stop."""
+        if not self.stall_timeout or now - self._tick_began <= self.stall_timeout:
+            return False
+        waiting = sorted(self.expected - self._got)
+        reason = (f"stall: no command of tick {self._k} from {', '.join(waiting) or 'nobody'} "
+                  f"in {self.stall_timeout:g} s (--stall-timeout); the run is incomplete")
+        self.stalled = {"reason": reason, "waiting": waiting, "tick": self._k}
+        print(f"plant: {reason}", file=sys.stderr, flush=True)
+        self._event("stall", detail=dict(self.stalled), t=self._k * self.topology.sim.dt)
+        return True
+
     def _begin_tick(self, k: int) -> None:
+        self._tick_began = time.monotonic()
         self._k = k
         self._got: set[str] = set()
         self._outs: dict[str, Output | None] = dict.fromkeys(self.ids)
@@ -307,6 +376,10 @@ class PlantProcess:
             k, outs = self._k, self._outs
             self._recorder.write(k, self.plant.poses, outs)
             self.counters["ticks"] = k + 1
+            absent = self.counters["absent_ticks_by_robot"]
+            for rid, out in outs.items():
+                if out is None:
+                    absent[rid] += 1
             if k == ticks:
                 self._finished.set()
                 return
@@ -405,6 +478,8 @@ class PlantProcess:
         while True:
             if kind == "alive":
                 self._handle_alive(*payload)
+            elif kind == "exit":
+                self._robot_gone(payload)
             else:
                 key, data, arrived_at = payload
                 m = self._decode_cmd(key, data)
@@ -425,6 +500,10 @@ class PlantProcess:
     def _publish_stats(self, final: bool, complete: bool) -> None:
         counters = dict(self.counters, final=final, complete=complete, clock=self.clock,
                         disturbances=self.plant.applied)
+        if self._lockstep:  # what the tick in progress waits for (a stall names them)
+            with self._lock:
+                counters["k"] = self._k
+                counters["waiting_for"] = sorted(self.expected - self._got)
         if self.clock == "realtime":
             n = max(1, self.counters["ticks"] * max(1, len(self.ids)))
             counters["deadline_miss_rate"] = self.counters["deadline_misses"] / n
@@ -444,15 +523,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
     p.add_argument("--start-timeout", type=float, default=30.0)
+    p.add_argument("--stall-timeout", type=float, default=DEFAULT_STALL_TIMEOUT_S,
+                   help="lockstep: end the run (exit 5) when a tick waits this long [s]; 0: never")
+    p.add_argument("--membership", choices=["liveliness", "launcher"], default="liveliness",
+                   help="who says a robot's process is gone: its liveliness token (default), or "
+                        "the launcher that started it (swarmrt up), relayed by the supervisor")
     ns = p.parse_args(argv)
+    if ns.stall_timeout < 0 or ns.start_timeout < 0:
+        p.error("--stall-timeout and --start-timeout must be ≥ 0")
     stop = threading.Event()
     install_stop_handlers(stop)
     watch_parent(stop)
     topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
     proc = PlantProcess(topo, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
-                        ns.start_timeout, stop, base_dir=Path(ns.topology).resolve().parent)
+                        ns.start_timeout, stop, base_dir=Path(ns.topology).resolve().parent,
+                        membership=ns.membership, stall_timeout=ns.stall_timeout)
     return proc.run()
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

@@ -36,6 +36,17 @@ EXIT_ORPHANED = 4
 PR_SET_PDEATHSIG = 1
 
 
+def exit_now(code: int) -> None:
+    """End a role process once its work is done and its files are closed: flush the standard
+    streams and ``os._exit``. The interpreter's own teardown (a full garbage collection of a
+    long run's objects, Zenoh's runtime) took ~1 s per process here, and a run that ends — a
+    stall, a stop — waited for it in every child."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 def install_stop_handlers(stop: threading.Event) -> None:
     """SIGTERM and SIGINT set ``stop`` instead of killing the interpreter mid-cleanup.
 

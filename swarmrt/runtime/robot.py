@@ -12,11 +12,15 @@ message (~0.1 ms of CPU and of latency on this kind of machine: docs/benchmarks.
 thread only publishes the counters once a second and retries a rejoin that is still listening.
 
 Lockstep: on ``pose(k)`` the robot waits until every expected in-neighbour's message of tick
-k−1 has arrived, then steps. A neighbour whose liveliness token disappears is no longer
-expected (and what it said is forgotten) until it speaks again; a restarted robot (``--rejoin``,
-``--standby``) expects only the neighbours it has heard since it joined. Real time: the robot
-steps as soon as ``pose(k)`` arrives, with the latest messages delivered; a repeated pose of
-tick 0 (the plant asks again when the answer did not come) is answered with the same command.
+k−1 has arrived, then steps, however long that takes. A neighbour whose process is gone is no
+longer expected (and what it said is forgotten) until it speaks again — gone meaning its
+liveliness token disappeared (``--membership liveliness``, roles started by hand), or the
+launcher said its process exited (``--membership launcher``: ``swarmrt up``, relayed by the
+supervisor as ``member_exit`` on the control key; liveliness is then not watched at all); a
+restarted robot (``--rejoin``, ``--standby``) expects only the neighbours it has heard since it
+joined. Real time: the robot steps as soon as ``pose(k)`` arrives, with the latest messages
+delivered; a repeated pose of tick 0 (the plant asks again when the answer did not come) is
+answered with the same command.
 
 Hostile input (counted, never fatal). ``dropped_bad``: not a valid message of the expected kind,
 a valid message whose ``id`` is not the robot its key names (R1's estimate on R2's key, R3's pose
@@ -48,6 +52,7 @@ from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.runtime.histogram import Histogram
 from swarmrt.runtime.proc import (
     add_common_args,
+    exit_now,
     install_stop_handlers,
     watch_parent,
     zenoh_options,
@@ -79,8 +84,10 @@ class RobotProcess:
         stop: threading.Event | None = None,
         rejoin: bool = False,
         base_dir: Path | None = None,
+        membership: str = "liveliness",
     ):
         self.topology = topology
+        self.membership = membership
         self.id = robot_id
         self.run_id = keys.check_run_id(run_id)
         self.zopts = zopts
@@ -132,7 +139,9 @@ class RobotProcess:
         run, rid = self.run_id, self.id
         subs = [keys.pose(run, rid)]
         for j in self.node.in_neighbours:
-            subs += [keys.estimate(run, j), keys.alive(run, j)]
+            subs.append(keys.estimate(run, j))
+            if self.membership == "liveliness":
+                subs.append(keys.alive(run, j))
         return [*subs, keys.control(run)]
 
     # -- callbacks: run to completion on the receiving Zenoh thread ------------------------------
@@ -161,6 +170,8 @@ class RobotProcess:
         with self._lock:
             if self._handle_control(data):
                 self.stop.set()
+            elif not self._closing:
+                self._try_step()  # a neighbour that exited may have been the one waited for
 
     # -- main loop -------------------------------------------------------------------------------
 
@@ -276,9 +287,12 @@ class RobotProcess:
 
     def _handle_alive(self, src: str, kind) -> None:
         if kind == self._delete:
-            self.expected[src] = False
-            self.node.forget(src)
-            self._est_k.pop(src, None)  # a restarted process may repeat the ticks it joins at
+            self._neighbour_gone(src)
+
+    def _neighbour_gone(self, src: str) -> None:
+        self.expected[src] = False
+        self.node.forget(src)
+        self._est_k.pop(src, None)  # a restarted process may repeat the ticks it joins at
 
     def _handle_control(self, payload: bytes) -> bool:
         try:
@@ -288,7 +302,11 @@ class RobotProcess:
             return False
         if m["what"] == "stop":
             return True
-        self.counters["dropped_bad"] += 1  # "stop" is the only order
+        if m["what"] == "member_exit" and self.membership == "launcher":
+            if m["robot"] in self.expected:
+                self._neighbour_gone(m["robot"])
+            return False  # the exit of a robot this one does not hear: nothing to do
+        self.counters["dropped_bad"] += 1  # "stop" and "member_exit" are the only orders
         return False
 
     def _try_step(self) -> None:
@@ -353,6 +371,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="restarted mid-run: initialise the estimate from the neighbours")
     p.add_argument("--standby", action="store_true",
                    help="a warm spare: load, then wait for a line on stdin to take over (rejoins)")
+    p.add_argument("--membership", choices=["liveliness", "launcher"], default="liveliness",
+                   help="who says a neighbour's process is gone: its liveliness token (default), "
+                        "or the launcher that started it (swarmrt up), relayed by the supervisor")
     ns = p.parse_args(argv)
     stop = threading.Event()
     install_stop_handlers(stop)
@@ -362,9 +383,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: robot {ns.robot!r} is not in {ns.topology}", file=sys.stderr)
         return 2
     proc = RobotProcess(topo, ns.robot, ns.run_id, zenoh_options(ns), ns.clock, stop=stop,
-                        rejoin=ns.rejoin or ns.standby, base_dir=Path(ns.topology).resolve().parent)
+                        rejoin=ns.rejoin or ns.standby, base_dir=Path(ns.topology).resolve().parent,
+                        membership=ns.membership)
     return proc.run(standby=ns.standby)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

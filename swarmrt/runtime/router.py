@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import threading
 
-from swarmrt.runtime.proc import add_zenoh_args, install_stop_handlers, watch_parent, zenoh_options
+from swarmrt.runtime.proc import (
+    add_zenoh_args,
+    exit_now,
+    install_stop_handlers,
+    watch_parent,
+    zenoh_options,
+)
 from swarmrt.runtime.zconfig import open_session
 
 
@@ -27,4 +32,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

@@ -4,6 +4,13 @@ It watches every process's liveliness token, collects their counters, announces 
 run to the robots, and writes ``summary.json`` from the plant's record and the counters. It
 publishes an ``event`` for every process that appears or disappears.
 
+Membership (``--membership launcher``, as ``swarmrt up`` starts it): the launcher, which knows
+its children's pids, writes a line ``exit ROBOT PID PLANNED HOW…`` to this process's standard
+input when a robot process has exited; the supervisor relays it to plant and robots as a
+``member_exit`` order on the control key (the one key every robot hears) and records an
+unplanned loss: the summary then says ``"degraded": true`` with ``lost`` = who, how, at which
+tick and how many ticks it missed.
+
 Hostile input (counted, never fatal): ``dropped_bad`` — not a valid message, a valid message of
 another kind than its key carries, stats whose ``id`` is not the process its key names (or no
 process that publishes stats: a robot or the plant) or whose counters cannot be written to
@@ -29,7 +36,13 @@ from swarmrt.linkfault import FaultyLinks, fault_summary, sum_link_counters
 from swarmrt.messages import BadMessage
 from swarmrt.recorder import TIMESERIES
 from swarmrt.run import SUMMARY, build_summary, write_json_atomic
-from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
+from swarmrt.runtime.proc import (
+    add_common_args,
+    exit_now,
+    install_stop_handlers,
+    watch_parent,
+    zenoh_options,
+)
 from swarmrt.runtime.zconfig import (
     ZenohOptions,
     declare_publisher,
@@ -61,8 +74,11 @@ class SupervisorProcess:
         zopts: ZenohOptions,
         clock: str = "lockstep",
         stop: threading.Event | None = None,
+        membership: str = "liveliness",
     ):
         self.topology = topology
+        self.membership = membership
+        self.lost: list[dict[str, Any]] = []  # robots whose process died without a planned restart
         self.topology_path = topology_path
         self.run_id = keys.check_run_id(run_id)
         self.run_dir = Path(run_dir)
@@ -127,11 +143,14 @@ class SupervisorProcess:
             subs.append(session.declare_queryable(
                 keys.topology(run), lambda q: q.reply(keys.topology(run), topo_json)))
             token = session.liveliness().declare_token(keys.alive(run, "supervisor"))
+            if self.membership == "launcher":
+                threading.Thread(target=self._relay_exits, args=(pub_control,),
+                                 name="member-exits", daemon=True).start()
             end: dict[str, Any] | None = None
             try:
                 end = self._loop(delete, pub_event)
                 pub_control.put(self._event_bytes("stop", None, {}))
-                self._collect_final_stats(delete)
+                self._collect_final_stats(delete, end)
                 self._write_summary(end)
             finally:
                 token.undeclare()
@@ -140,6 +159,21 @@ class SupervisorProcess:
         finally:
             session.close()
         return 0
+
+    def _relay_exits(self, pub_control) -> None:
+        """The launcher's word on its children (standard input), relayed as ``member_exit``."""
+        for line in sys.stdin:
+            parts = line.split(maxsplit=4)
+            if len(parts) < 4 or parts[0] != "exit" or parts[1] not in self.topology.robot_ids:
+                continue
+            robot, pid, planned = parts[1], int(parts[2]), parts[3] == "1"
+            how = parts[4].strip() if len(parts) > 4 else "exited"
+            with self._lock:
+                if not planned:
+                    self.lost.append({"robot": robot, "pid": pid, "how": how, "t": self.last_t,
+                                      "tick": max(0, self.last_k)})
+                pub_control.put(self._event_bytes(
+                    "member_exit", robot, {"pid": pid, "planned": planned, "how": how}))
 
     def _event_bytes(self, what: str, robot: str | None, detail: dict) -> bytes:
         return messages.encode({"v": messages.SCHEMA_VERSION, "kind": "event", "t": self.last_t,
@@ -231,9 +265,11 @@ class SupervisorProcess:
         self.end_at = time.perf_counter()
         return None
 
-    def _collect_final_stats(self, delete) -> None:
+    def _collect_final_stats(self, delete, end: dict | None = None) -> None:
         deadline = time.monotonic() + FINAL_STATS_WAIT_S
-        robots = set(self.topology.robot_ids)
+        # not those the plant waited for in vain (a stall): they are silent
+        silent = set((end or {}).get("detail", {}).get("waiting") or [])
+        robots = set(self.topology.robot_ids) - silent - {x["robot"] for x in self.lost}
         while time.monotonic() < deadline:
             waiting = [r for r in robots & self.alive if not self.stats.get(r, {}).get("final")]
             if not waiting:
@@ -250,10 +286,26 @@ class SupervisorProcess:
         process counts with its last report, at most a second old)."""
         return sum_link_counters(self.stats_by_pid)
 
+    def _lost_report(self, plant: dict[str, Any]) -> list[dict[str, Any]]:
+        """Each unplanned loss with the plant's word on it: the first tick recorded without the
+        robot and how many ticks were recorded without it."""
+        lost_at = plant.get("lost_at_tick") or {}
+        absent = plant.get("absent_ticks_by_robot") or {}
+        out = []
+        for x in self.lost:
+            r = dict(x)
+            if isinstance(lost_at.get(x["robot"]), int):
+                r["tick"] = lost_at[x["robot"]]
+                r["t"] = r["tick"] * self.topology.sim.dt
+            r["missed_ticks"] = absent.get(x["robot"])
+            out.append(r)
+        return out
+
     def _write_summary(self, end: dict | None) -> None:
         if not (self.run_dir / TIMESERIES).exists():
             return
         complete = bool(end and end["detail"].get("complete"))
+        reason = (end or {}).get("detail", {}).get("reason")
         wall = (self.end_at - self.first_tick_at) if self.first_tick_at else None
         plant = self.stats.get("plant", {})
         faults = fault_summary(
@@ -268,7 +320,11 @@ class SupervisorProcess:
             "processes": {**dict(sorted(self.stats.items())), "supervisor": dict(self.counters)},
             "pids": {r: self.stats.get(r, {}).get("pid") for r in self.topology.robot_ids},
             "events": self.events,
+            "degraded": bool(self.lost),
+            "lost": self._lost_report(plant),
         }
+        if reason:
+            extra["error"] = reason
         if self.clock == "realtime":
             extra["realtime"] = {
                 "deadline_misses": plant.get("deadline_misses"),
@@ -287,15 +343,17 @@ def main(argv: list[str] | None = None) -> int:
     add_common_args(p)
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--membership", choices=["liveliness", "launcher"], default="liveliness",
+                   help="launcher: relay the launcher's exit lines (standard input) to the run")
     ns = p.parse_args(argv)
     stop = threading.Event()
     install_stop_handlers(stop)
     watch_parent(stop)
     topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
     proc = SupervisorProcess(topo, ns.topology, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
-                             stop)
+                             stop, membership=ns.membership)
     return proc.run()
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())

@@ -7,8 +7,22 @@ SIGKILL: parent-death signal plus a watchdog), and write their output to ``<run>
 Shutdown: at the end of the run the plant announces ``run_end``, the supervisor tells the robots
 to stop, gathers their final counters and writes ``summary.json``. On SIGINT/SIGTERM the plant
 is stopped first (so the record ends cleanly), then the same path runs, marked incomplete;
-whatever has not exited after a grace period is killed. A robot that dies unexpectedly ends the
-run with an error naming it and how it died (exit code or signal).
+whatever has not exited after a grace period is killed.
+
+What this process knows and the bus does not: its children's pids and whether they exited. So
+it is the one that says a robot is gone (``--membership launcher``): when a robot process exits
+it writes ``exit ROBOT PID PLANNED HOW`` to the supervisor's standard input, the supervisor
+relays it to the run; a slow or frozen process is waited for (lockstep) however long, up to
+``stall_timeout``. Outcomes:
+
+* a robot killed by a signal with no restart planned: the run goes on without it and ends
+  *degraded* (``summary.json``: ``"degraded": true``, ``lost``), ``swarmrt up`` exits
+  :data:`EXIT_DEGRADED`; a planned ``crash`` fault is not a loss;
+* a robot that exits with an error code (an agent that raised), the plant, the router or the
+  supervisor dying, a stall beyond ``stall_timeout`` (the plant names whom it waits for; this
+  process names what is frozen when the plant itself or the router is): the run ends with an
+  error naming it, ``"complete": false`` and the error in ``summary.json`` (rebuilt from the
+  record when the supervisor could not write it), exit 1.
 """
 
 from __future__ import annotations
@@ -24,13 +38,20 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from swarmrt.run import SUMMARY, write_run_start
+from swarmrt.run import SUMMARY, write_json_atomic, write_run_start
+from swarmrt.runtime.plant import DEFAULT_STALL_TIMEOUT_S, EXIT_STALLED
 from swarmrt.runtime.proc import PARENT_ENV
-from swarmrt.runtime.zconfig import ZenohOptions, direct, free_port
+from swarmrt.runtime.zconfig import (
+    DEFAULT_LEASE_MS,
+    ZenohOptions,
+    default_lease_ms,
+    direct,
+    free_port,
+)
 from swarmrt.topology import Topology
 
 STOP_GRACE_S = 2.5
@@ -38,6 +59,9 @@ MONITOR_FLUSH_S = 10.0
 MONITOR_READY_S = 60.0
 READY_TIMEOUT_S = 15.0
 TOKEN_GONE_WAIT_S = 2.0  # a killed robot's liveliness token must be gone before its spare starts
+EXIT_DEGRADED = 3  # `swarmrt up`: the run completed without a robot that died unplanned
+# the launcher's own stall watch (plant or router frozen): this much beyond the plant's own
+STALL_MARGIN_S = 2.0
 
 Progress = Callable[[float, float], None]
 
@@ -60,6 +84,8 @@ class UpOptions:
     # robots, plant and supervisor as Zenoh peers: they find each other through the run's router
     # (gossip) and then exchange samples directly, one hop instead of two
     peers: bool = False
+    # a tick (lockstep) or the plant (both clocks) silent this long ends the run; 0: never
+    stall_timeout: float = DEFAULT_STALL_TIMEOUT_S
 
 
 @dataclass
@@ -70,6 +96,7 @@ class Child:
     proc: subprocess.Popen
     log: Path
     killed_by_order: bool = False  # a `crash` fault: its death is not an error
+    exit_reported: bool = False  # its exit was told to the supervisor (member_exit)
 
 
 @dataclass
@@ -110,6 +137,13 @@ class Launcher:
         self._clock_t = [0.0]  # sim time of the newest clock message (progress)
         self.show_progress = False  # run_up sets it: subscribe to the clock for a progress display
         self._bus: tuple[Any, list] | None = None  # this process's own session and subscribers
+        # the plant's counters (once a second): the launcher's heartbeat of the run
+        self._plant_stats: dict[str, Any] = {}
+        self._plant_seen_at: float | None = None
+        self._progress_at: float | None = None  # when the plant's tick count last grew
+        self._stall: dict[str, Any] | None = None  # the plant's `stall` event
+        self.exit_relayed = {rid: threading.Event() for rid in topology.robot_ids}
+        self.lost: list[str] = []  # robots that died unplanned (the run goes on, degraded)
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
     # -- spawning ------------------------------------------------------------------------------
@@ -178,15 +212,17 @@ class Launcher:
             # each child picks its own certificate from secure_dir by its role
             z = ZenohOptions(mode="client", connect=(endpoint,), lease_ms=z.lease_ms,
                              secure_dir=secure, identity="monitor" if secure else None)
+        if z.lease_ms == DEFAULT_LEASE_MS:  # not chosen by the caller: the clock's (zconfig)
+            z = replace(z, lease_ms=default_lease_ms(self.opts.clock))
         monitor = z  # the monitor (`swarmrt monitor`) is always a client of the router
         if self.opts.peers:
             if secure is not None:
                 raise UpError("peers bypass the router's access control: no peers with --secure")
             z = z.with_mode("peer")  # each listens on a free loopback port (zconfig)
-        clock = ["--clock", self.opts.clock]
+        clock = ["--clock", self.opts.clock, "--membership", "launcher"]
         run_dir = ["--run-dir", str(self.run_dir)]
         self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",
-                    self._common(z) + run_dir + clock)
+                    self._common(z) + run_dir + clock, stdin=subprocess.PIPE)
         self._zopts = z
         for rid in self.topology.robot_ids:
             self._spawn_robot(rid)
@@ -200,12 +236,15 @@ class Launcher:
         self._bus = self._bus_session(z, self._clock_t)
         self._spawn("plant", "plant", "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
-                    + ["--start-timeout", str(self.opts.start_timeout)])
+                    + ["--start-timeout", str(self.opts.start_timeout),
+                       "--stall-timeout", str(self.opts.stall_timeout)])
+        self._started_at = time.monotonic()
         return z
 
     def _spawn_robot(self, rid: str, rejoin: bool = False) -> Child:
         assert self._zopts is not None
-        args = [*self._common(self._zopts), "--robot", rid, "--clock", self.opts.clock]
+        args = [*self._common(self._zopts), "--robot", rid, "--clock", self.opts.clock,
+                "--membership", "launcher"]
         return self._spawn(rid, "robot", "swarmrt.runtime.robot",
                            args + (["--rejoin"] if rejoin else []))
 
@@ -243,7 +282,7 @@ class Launcher:
         assert self._zopts is not None
         n = sum(1 for c in [*self.children.values(), *self.retired] if c.name.startswith(f"{rid}~"))
         args = [*self._common(self._zopts), "--robot", rid, "--clock", self.opts.clock,
-                "--standby"]
+                "--membership", "launcher", "--standby"]
         self._spawn(f"{rid}~spare{n + 1}", "spare", "swarmrt.runtime.robot", args,
                     stdin=subprocess.PIPE)
 
@@ -295,8 +334,12 @@ class Launcher:
                 continue
             child.killed_by_order = True
             self.token_gone[str(robot)].clear()
+            self.exit_relayed[str(robot)].clear()
             with contextlib.suppress(ProcessLookupError):
                 child.proc.send_signal(signal.SIGKILL)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                child.proc.wait(timeout=1.0)
+            self._report_exit(str(robot), child, planned=True)
             if detail.get("restart"):
                 after = float(detail.get("restart_after") or 0.0)
                 # the robot id, not child.name: a spare that took over keeps its own name
@@ -311,9 +354,94 @@ class Launcher:
             # key: else no one is told of the crash — the plant waits in lockstep for a command
             # the spare, which missed that tick's pose, never sends
             self.token_gone[r[1]].wait(TOKEN_GONE_WAIT_S)
+            # and the run must have been told it is gone: a member_exit arriving after the
+            # spare's first messages would make its neighbours forget the spare
+            self.exit_relayed[r[1]].wait(TOKEN_GONE_WAIT_S)
             self._take_over(r[1])
 
     # -- supervision ---------------------------------------------------------------------------
+
+    def _report_exit(self, rid: str, child: Child, planned: bool) -> None:
+        """Tell the run (through the supervisor) that robot ``rid``'s process has exited."""
+        if child.exit_reported:
+            return
+        child.exit_reported = True
+        how = describe_exit(child.proc.returncode)
+        stdin = self.children["supervisor"].proc.stdin
+        if stdin is None:
+            return
+        try:
+            stdin.write(f"exit {rid} {child.proc.pid} {int(planned)} {how}\n".encode())
+            stdin.flush()
+        except (BrokenPipeError, ValueError):  # the supervisor is gone: the run is ending
+            pass
+
+    def _check_children(self) -> str | None:
+        """An error that ends the run, or None. A robot killed by a signal (no restart planned)
+        is a loss the run survives, degraded; one that exits with an error code is a fault of its
+        program (an agent that raised) and ends the run, as the plant or the router dying does."""
+        for c in [c for c in self.children.values() if c.role == "robot"]:
+            code = c.proc.poll()
+            if c.killed_by_order or code is None or code == 0 or c.exit_reported:
+                continue
+            if code < 0:
+                self.lost.append(c.name)
+                self._report_exit(c.name, c, planned=False)
+                print(f"swarmrt up: robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}; "
+                      "the run goes on without it (degraded)", file=sys.stderr, flush=True)
+                continue
+            return f"robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}; see {c.log}"
+        router = self.children.get("router")
+        if router is not None and router.proc.poll() is not None:
+            return (f"the run's router (pid {router.proc.pid}) "
+                    f"{describe_exit(router.proc.returncode)}; no process can reach another")
+        plant = self.children["plant"]
+        code = plant.proc.poll()
+        if code not in (None, 0, EXIT_STALLED):
+            return f"plant {describe_exit(code)}; see {plant.log}"
+        return None
+
+    def stopped_children(self) -> list[str]:
+        """Children the OS has stopped (SIGSTOP, a debugger), as ``name (pid N)``."""
+        import psutil
+
+        out = []
+        for c in self.children.values():
+            try:
+                if psutil.Process(c.proc.pid).status() in (psutil.STATUS_STOPPED,
+                                                            psutil.STATUS_TRACING_STOP):
+                    out.append(f"{c.name} (pid {c.proc.pid})")
+            except psutil.Error:
+                continue
+        return out
+
+    def _frozen_note(self) -> str:
+        stopped = self.stopped_children()
+        return f" — stopped by the OS: {', '.join(stopped)}" if stopped else ""
+
+    def _check_stall(self, now: float) -> str | None:
+        """The launcher's own stall watch, for what the plant cannot say itself: the plant (or
+        the router between us) silent, or the run's end not coming after the plant finished."""
+        limit = self.opts.stall_timeout
+        if not limit:
+            return None
+        plant, sup = self.children["plant"], self.children["supervisor"]
+        if plant.proc.poll() is not None:  # finished (or stalled): the supervisor writes the end
+            ended = getattr(self, "_plant_ended_at", None)
+            if ended is None:
+                self._plant_ended_at = ended = now
+            if now - ended > limit and sup.proc.poll() is None:
+                return (f"stall: the supervisor has not ended the run {limit:g} s after the "
+                        f"plant did{self._frozen_note()}")
+            return None
+        if self._progress_at is None:
+            return None  # not ticking yet: the plant's --start-timeout is in charge
+        if now - self._progress_at > limit + STALL_MARGIN_S:
+            ticks = self._plant_stats.get("ticks")
+            return (f"stall: the run has not advanced for {limit:g} s (at tick {ticks}; no word "
+                    f"from the plant for {now - (self._plant_seen_at or now):.0f} s)"
+                    f"{self._frozen_note()}")
+        return None
 
     def _signal(self, names, sig) -> None:
         for n in names:
@@ -336,29 +464,29 @@ class Launcher:
         try:
             while True:
                 if sup.proc.poll() is not None:
+                    if error is None and sup.proc.returncode != 0:
+                        error = f"supervisor {describe_exit(sup.proc.returncode)}; see {sup.log}"
                     break
+                now = time.monotonic()
                 if stopping_since is None:
                     if self.stop.is_set():
                         error = error or "interrupted"
-                        self._signal(["plant"], signal.SIGTERM)
-                        stopping_since = time.monotonic()
                     else:
                         self._carry_out_orders(restarts)
-                        for c in [c for c in self.children.values() if c.role == "robot"]:
-                            if not c.killed_by_order and c.proc.poll() not in (None, 0):
-                                error = (f"robot {c.name} (pid {c.proc.pid}) "
-                                         f"{describe_exit(c.proc.returncode)}; see {c.log}")
-                                break
-                        if error is None and plant.proc.poll() not in (None, 0):
-                            error = f"plant {describe_exit(plant.proc.returncode)}; see {plant.log}"
-                        if error is not None:
-                            self._signal(["plant"], signal.SIGTERM)
-                            stopping_since = time.monotonic()
-                elif (time.monotonic() - stopping_since > STOP_GRACE_S
-                      or plant.proc.poll() not in (None, 0)):
+                        error = self._check_children() or self._check_stall(now)
+                    if error is not None:
+                        self._signal(["plant"], signal.SIGTERM)
+                        stopping_since = now
+                    elif self._stall is not None:
+                        # the plant ended the run (run_end sent): the supervisor writes the
+                        # summary and exits by itself, as at a normal end
+                        error = self._stall_error()
+                        stopping_since = now
+                elif (now - stopping_since > STOP_GRACE_S
+                      or plant.proc.poll() not in (None, 0, EXIT_STALLED)):
                     # a plant that died will not end the record: no grace to wait for
                     self._signal(["supervisor"], signal.SIGTERM)
-                    if time.monotonic() - stopping_since > STOP_GRACE_S + 0.4:
+                    if now - stopping_since > STOP_GRACE_S + 0.4:
                         break
                 if progress is not None:
                     progress(clock_t[0], self.topology.sim.duration)
@@ -367,7 +495,23 @@ class Launcher:
             for sub in subs:
                 sub.undeclare()
             session.close()
+        if error is None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                plant.proc.wait(timeout=1.0)  # its exit code says whether it stalled
+            if self._stall is not None or plant.proc.poll() == EXIT_STALLED:
+                error = self._stall_error() or "stall: the plant ended the run (see its log)"
         return error
+
+    def _stall_error(self) -> str | None:
+        """The plant's stall event, with what the OS says of the robots it waited for."""
+        if self._stall is None:
+            return None
+        reason = str(self._stall.get("reason") or "stall")
+        waiting = set(self._stall.get("waiting") or [])
+        stopped = [s for s in self.stopped_children() if s.split(" ", 1)[0] in waiting]
+        if stopped:
+            reason += f" — stopped by the OS: {', '.join(stopped)}"
+        return reason
 
     def _bus_session(self, zopts: ZenohOptions, clock_t: list[float]):
         """This process's own (read-only) session: the clock for progress, the supervisor's
@@ -395,6 +539,28 @@ class Launcher:
                 return
             if m["what"] == "crash_order":
                 self.orders.put((m["what"], m["robot"], m["detail"]))
+            elif m["what"] == "stall":
+                self._stall = m["detail"]
+
+        def on_control(sample) -> None:
+            try:
+                m = messages.decode(sample.payload.to_bytes(), "event")
+            except messages.BadMessage:
+                return
+            relayed = self.exit_relayed.get(m["robot"] or "")
+            if m["what"] == "member_exit" and relayed is not None:
+                relayed.set()
+
+        def on_plant_stats(sample) -> None:
+            try:
+                m = messages.decode(sample.payload.to_bytes(), "stats")
+            except messages.BadMessage:
+                return
+            now = time.monotonic()
+            ticks = m["counters"].get("ticks")
+            if ticks != self._plant_stats.get("ticks") or self._progress_at is None:
+                self._progress_at = now
+            self._plant_stats, self._plant_seen_at = m["counters"], now
 
         def on_alive(sample) -> None:
             gone = self.token_gone.get(keys.last_chunk(str(sample.key_expr)))
@@ -402,6 +568,8 @@ class Launcher:
                 gone.set()
 
         subs = [session.declare_subscriber(keys.event(self.run_id), on_event),
+                session.declare_subscriber(keys.control(self.run_id), on_control),
+                session.declare_subscriber(keys.stats(self.run_id, "plant"), on_plant_stats),
                 session.liveliness().declare_subscriber(keys.all_alive(self.run_id), on_alive)]
         if self.show_progress:
             # the clock comes every tick (a delivery per tick, ~0.1 ms of CPU here): only for a
@@ -429,6 +597,9 @@ class Launcher:
                     c.proc.stdin.close()  # an unused spare ends on end of input
         order = [n for n, c in self.children.items() if c.role in ("robot", "spare")]
         order += ["plant", "supervisor", "monitor"]
+        # a process the OS has stopped would hold every wait below: it is ended first
+        stopped = {s.split(" ", 1)[0] for s in self.stopped_children()}
+        self._signal([n for n in self.children if n in stopped], signal.SIGKILL)
         self._signal(order, signal.SIGTERM)
         deadline = time.monotonic() + 1.5
         for n in order:
@@ -484,5 +655,25 @@ def run_up(
     pids = {n: c.proc.pid for n, c in launcher.children.items()}
     if summary is None and error is None:
         error = f"the run ended without a summary; see {Path(run_dir) / 'logs'}"
+    if error is not None and error != "interrupted":
+        summary = _record_error(Path(run_dir), summary, error)
     return UpResult(run_dir=Path(run_dir), run_id=launcher.run_id, summary=summary, pids=pids,
                     error=error)
+
+
+def _record_error(run_dir: Path, summary: dict[str, Any] | None,
+                  error: str) -> dict[str, Any] | None:
+    """The error that ended the run, in ``summary.json`` (``complete: false``); the summary is
+    rebuilt from the record when the supervisor could not write one (router or supervisor
+    gone or frozen)."""
+    from swarmrt.run import RunFolderError, summarize_run
+
+    if summary is None:
+        try:
+            summary = summarize_run(run_dir)
+        except (RunFolderError, OSError, ValueError):
+            return None  # nothing was recorded: nothing to summarise
+    summary["complete"] = False
+    summary["error"] = error
+    write_json_atomic(run_dir / SUMMARY, summary)
+    return summary
