@@ -1,14 +1,14 @@
-"""The in-process simulator: the lockstep protocol of ``swarmrt up`` executed with direct calls.
+"""The in-process simulator: the lockstep tick protocol of ``swarmrt up``, on an in-memory bus.
 
-Every robot's agent runs inside a :class:`~swarmrt.node.RobotNode`, exactly as in a robot
-process; the plant is :class:`~swarmrt.plant.Plant`, exactly as in the plant process; only the
-bus differs (here, a loop hands each published message to the nodes that subscribe to it).
-One tick k:
+The plant is :class:`~swarmrt.tick.plant.PlantTicker` and every robot a
+:class:`~swarmrt.tick.robot.RobotTicker` around its :class:`~swarmrt.node.RobotNode` — the very
+code of the plant and robot processes; only the bus differs (:class:`~swarmrt.bus.MemoryBus`
+here, Zenoh there), so both give the same record byte for byte. One tick k:
 
-1. every node steps on its pose at k and the messages delivered to it (published at k−1);
-2. the recorder writes row k;
-3. every published message goes to the publisher's out-neighbours (arrival for tick k+1);
-4. the plant integrates the commands of tick k (not after the last tick).
+1. the plant publishes every pose of tick k (after the disturbances due at k);
+2. each robot steps once every in-neighbour's message of tick k−1 has arrived, and publishes its
+   estimate (for its out-neighbours at k+1) and its command;
+3. once every command is in, the plant records row k, integrates, and begins tick k+1.
 
 Faults: network faults go through :class:`~swarmrt.linkfault.FaultyLinks` (the nodes' link filter,
 built from ``topology.faults`` unless a ``link_filter`` is passed), pose disturbances through
@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.agent import Output, make_agent
-from swarmrt.control.graph import out_neighbours
+from swarmrt.bus import MemoryBus
 from swarmrt.control.kinematics import Pose
 from swarmrt.faults import PROCESS_KINDS
 from swarmrt.linkfault import FaultyLinks, fault_summary, link_counters
@@ -33,6 +33,8 @@ from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
 from swarmrt.run import SUMMARY, build_summary, write_json_atomic, write_run_start
+from swarmrt.tick.plant import PlantTicker
+from swarmrt.tick.robot import RobotTicker
 from swarmrt.topology import Topology
 
 Progress = Callable[[int, int], None]
@@ -70,48 +72,33 @@ def run_sim(
     if link_filter is None:
         links = FaultyLinks(topology)
         link_filter = links
-        nbrs, outs = links.in_neighbours(), links.out_neighbours()
+        nbrs = links.in_neighbours()
     else:
         nbrs = topology.in_neighbours()
-        outs = out_neighbours(topology.effective_edges(), ids)
+    bus = MemoryBus()
     nodes = {
         r.id: RobotNode(make_agent(r, topology, base_dir), r.id, nbrs[r.id], link_filter)
         for r in topology.robots
     }
     plant = Plant(topology)
     recorder = Recorder(run_dir, topology, diag_keys_by_robot(topology, base_dir))
-    dt = topology.sim.dt
-    ticks = topology.ticks
+    dt, ticks = topology.sim.dt, topology.ticks
+    on_row = _row_hook(bus, plant, dt, ticks, progress, on_tick)
+    ticker = PlantTicker(plant, recorder, bus, ids, dt, ticks, on_row=on_row)
+    robots = [RobotTicker(nodes[rid], bus, "lockstep") for rid in ids]
+    ticker.subscribe()
+    for r in robots:
+        r.subscribe()
     t0 = time.perf_counter()
     try:
-        for rid in ids:
-            msg = nodes[rid].agent.initial_message(plant.poses[rid])
-            for dst in outs[rid]:
-                nodes[dst].receive(rid, -1, msg)
-        every = max(1, ticks // 200)
-        for k in range(ticks + 1):
-            t = k * dt
-            plant.disturb(k)
-            step_out: dict[str, Output] = {}
-            for rid in ids:
-                step_out[rid] = nodes[rid].step(k, t, plant.poses[rid])
-            recorder.write(k, plant.poses, step_out)
-            if on_tick is not None:
-                on_tick(k, t, plant.poses, step_out)
-            for rid in ids:
-                pub = step_out[rid].publish
-                for dst in outs[rid]:
-                    nodes[dst].receive(rid, k, pub)
-            if k < ticks:
-                for rid in ids:
-                    v, w = step_out[rid].cmd
-                    plant.set_command(rid, v, w)
-                plant.advance()
-            if progress is not None and (k % every == 0 or k == ticks):
-                progress(k, ticks)
+        ticker.begin(0)
+        bus.run()
     finally:
         recorder.close()
     wall = time.perf_counter() - t0
+    if not ticker.finished:  # the protocol itself is broken: never a silent short record
+        raise RuntimeError(f"sim: the run stopped at tick {ticker.k}, waiting for "
+                           f"{', '.join(ticker.waiting_for())}")
     faults = fault_summary(topology, link_counters(nodes.values()), links,
                            disturbances=plant.applied)
     summary = build_summary(
@@ -120,3 +107,28 @@ def run_sim(
     )
     write_json_atomic(run_dir / SUMMARY, summary)
     return SimResult(run_dir=run_dir, summary=summary)
+
+
+def _row_hook(bus: MemoryBus, plant: Plant, dt: float, ticks: int, progress: Progress | None,
+              on_tick: OnTick | None):
+    """The plant's ``on_row`` for progress and the monitor (None when neither is asked for).
+    The monitor also sees each robot's published estimate, taken from the bus as it goes by."""
+    if progress is None and on_tick is None:
+        return None
+    every = max(1, ticks // 200)
+    estimates: dict[str, Any] = {}
+    if on_tick is not None:
+        def tap(topic, msg) -> None:
+            if topic[0] == "estimate":
+                estimates[msg["id"]] = msg["z"]
+        bus.tap = tap
+
+    def on_row(k: int, outs: Mapping[str, Output | None]) -> None:
+        if on_tick is not None:
+            full = {rid: Output(cmd=o.cmd, publish=estimates.get(rid, o.publish), diag=o.diag)
+                    for rid, o in outs.items() if o is not None}
+            on_tick(k, k * dt, plant.poses, full)
+        if progress is not None and (k % every == 0 or k == ticks):
+            progress(k, ticks)
+
+    return on_row

@@ -33,7 +33,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import queue
 import random
 import signal
 import subprocess
@@ -48,10 +47,7 @@ import msgpack
 import pytest
 
 from swarmrt import keys, messages
-from swarmrt.agent import Output
 from swarmrt.messages import MAX_BYTES, BadMessage
-from swarmrt.runtime.plant import PlantProcess
-from swarmrt.runtime.robot import RobotProcess
 from swarmrt.runtime.zconfig import ZenohOptions, free_port, open_session
 from swarmrt.sim import run_sim
 from swarmrt.topology import Topology, load_topology
@@ -62,85 +58,9 @@ TRIANGLE = ROOT / "topologies" / "triangle.toml"
 N_HOSTILE = 100_000
 K0 = 200  # the flood starts once the clock has announced this tick
 SEED = 8
-NOWHERE = ZenohOptions(connect=("tcp/127.0.0.1:9",))  # never opened: handler-level tests
 
-# -- handler-level: the tick rules, without a bus --------------------------------------------------
-
-
-def test_robot_drops_forged_ticks_and_wrong_ids():
-    """A duplicate tick, a tick from the future and a wrong id never reach the node."""
-    topo = load_topology(TRIANGLE)
-    r1 = RobotProcess(topo, "R1", "x", NOWHERE)
-    est = keys.estimate("x", "R0")
-    r1._handle_pose(messages.pose("R1", 0, 0.0, (20.0, 50.0, 5.0)))
-    r1._handle_estimate(est, messages.estimate("R0", -1, (1.0, 2.0, 3.0, 4.0, 5.0)))
-    assert r1.node._arrived["R0"] == -1 and r1.counters["received"] == 2
-    held = list(r1.node._pending["R0"])
-    # a second message of tick −1 (first one wins), one far in the future, one more than one
-    # tick ahead of the newest pose, and R1's own estimate on R0's key
-    r1._handle_estimate(est, messages.estimate("R0", -1, (9.0,) * 5))
-    r1._handle_estimate(est, messages.estimate("R0", 2**40, (9.0,) * 5))
-    r1._handle_estimate(est, messages.estimate("R0", 2, (9.0,) * 5))
-    r1._handle_estimate(est, messages.estimate("R1", 0, (9.0,) * 5))
-    assert r1.counters["dropped_stale"] == 3 and r1.counters["dropped_bad"] == 1
-    assert r1.node._arrived["R0"] == -1 and list(r1.node._pending["R0"]) == held
-    # the genuine next tick is still accepted
-    r1._handle_estimate(est, messages.estimate("R0", 0, (1.0,) * 5))
-    assert r1.node._arrived["R0"] == 0
-    # poses: another robot's pose on R1's key, a duplicate, a jump ahead (lockstep)
-    r1._handle_pose(messages.pose("R3", 1, 0.01, (0.0, 0.0, 0.0)))
-    r1._handle_pose(messages.pose("R1", 0, 0.0, (9.0, 9.0, 9.0)))
-    r1._handle_pose(messages.pose("R1", 7, 0.07, (9.0, 9.0, 9.0)))
-    assert r1._pending_pose == (0, 0.0, (20.0, 50.0, 5.0))
-    assert r1.counters["dropped_bad"] == 2 and r1.counters["dropped_stale"] == 5
-    # control: only "stop" is an order
-    ev = {"v": 1, "kind": "event", "t": 0.0, "robot": None, "detail": {}}
-    assert r1._handle_control(messages.encode({**ev, "what": "restart"})) is False
-    assert r1.counters["dropped_bad"] == 3
-    assert r1._handle_control(messages.encode({**ev, "what": "stop"})) is True
-
-
-class _Rows:
-    """Stands in for the recorder: keeps what the plant would record."""
-
-    def __init__(self) -> None:
-        self.rows: list[dict[str, Output | None]] = []
-
-    def write(self, k, poses, outputs) -> None:
-        self.rows.append(dict(outputs))
-
-
-def test_plant_keeps_the_first_command_of_a_tick():
-    """A second cmd of a robot for the tick being waited for is dropped, not applied."""
-    topo = load_topology(TRIANGLE, ["sim.duration=0.05"])
-    plant = PlantProcess(topo, "x", Path("/nonexistent"), NOWHERE)
-    plant.expected = set(topo.robot_ids)
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
-
-    def publish_tick(k: int, t: float) -> None:  # every robot answers, then R1 is forged
-        for rid in topo.robot_ids:
-            inbox.put((keys.cmd("x", rid), messages.cmd(rid, k, (1.0, 0.5), {})))
-        inbox.put((keys.cmd("x", "R1"), messages.cmd("R1", k, (99.0, -99.0), {})))
-
-    def zenoh_thread() -> None:  # hands each cmd to the plant as its Zenoh callback does
-        while (item := inbox.get()) is not None:
-            with plant._lock:
-                if not plant._closing:
-                    plant._lockstep_cmd(*item)
-
-    plant._publish_tick = publish_tick  # type: ignore[method-assign]
-    feeder = threading.Thread(target=zenoh_thread, daemon=True)
-    feeder.start()
-    rows = _Rows()
-    try:
-        assert plant._run_lockstep(rows)  # type: ignore[arg-type]
-    finally:
-        inbox.put(None)
-        feeder.join(5)
-    assert len(rows.rows) == topo.ticks + 1
-    assert all(row["R1"] is not None and row["R1"].cmd == (1.0, 0.5) for row in rows.rows)
-    # every forged duplicate counted, except possibly the last tick's (the run may end first)
-    assert plant.counters["dropped_stale"] in (topo.ticks, topo.ticks + 1)
+# The tick rules themselves (first message wins, stale and future ticks, wrong ids) are tested
+# without a bus in tests/test_tick_protocol.py.
 
 
 # -- the forger ----------------------------------------------------------------------------------

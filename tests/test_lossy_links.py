@@ -15,9 +15,11 @@ from pathlib import Path
 
 import pytest
 
-from swarmrt import keys, messages
+from swarmrt import keys
+from swarmrt.agent import make_agent
+from swarmrt.bus import MemoryBus
+from swarmrt.node import RobotNode
 from swarmrt.runtime.plant import FIRST_POSE_RESEND_S, PlantProcess
-from swarmrt.runtime.robot import RobotProcess
 from swarmrt.runtime.zconfig import (
     UndeclaredPublisher,
     ZenohOptions,
@@ -25,21 +27,12 @@ from swarmrt.runtime.zconfig import (
     open_session,
     unreliable_links,
 )
+from swarmrt.tick.robot import RobotTicker
 from swarmrt.topology import load_topology
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
 NOWHERE = ZenohOptions(connect=("tcp/127.0.0.1:9",))  # never opened
-
-
-class Sent:
-    """A publisher stand-in that keeps what was put."""
-
-    def __init__(self):
-        self.items: list[bytes] = []
-
-    def put(self, payload) -> None:
-        self.items.append(bytes(payload))
 
 
 @pytest.mark.parametrize(("opts", "lossy"), [
@@ -85,74 +78,79 @@ def test_undeclared_publisher_delivers(tmp_path):
         session.close()
 
 
-def _robot_past_tick_0(clock: str) -> tuple[RobotProcess, bytes]:
-    """The leader (it hears nobody) after its pose of tick 0 and its step; and that pose."""
+def _robot_past_tick_0(clock: str) -> tuple[RobotTicker, dict, list]:
+    """The leader (it hears nobody) after its pose of tick 0 and its step; that pose; and the
+    commands it published."""
     topo = load_topology(TRIANGLE)
-    r = RobotProcess(topo, "R0", "x", NOWHERE, clock=clock)
-    r._pub_est, r._pub_cmd = Sent(), Sent()
-    pose0 = messages.pose("R0", 0, 0.0, (23.0, 25.0, 0.0))
-    r._handle_pose(pose0)
-    r._try_step()
-    return r, pose0
+    bus = MemoryBus()
+    cmds: list = []
+    bus.tap = lambda topic, m: cmds.append(m) if topic[0] == "cmd" else None
+    node = RobotNode(make_agent(topo.robot("R0"), topo), "R0", [])
+    r = RobotTicker(node, bus, clock)
+    pose0 = {"kind": "pose", "id": "R0", "k": 0, "t": 0.0, "pose": (23.0, 25.0, 0.0)}
+    r.on_pose(("pose", "R0"), pose0)
+    return r, pose0, cmds
 
 
 def test_realtime_robot_answers_a_repeated_first_pose_again():
-    r, pose0 = _robot_past_tick_0("realtime")
-    assert r.counters["ticks"] == 1 and len(r._pub_cmd.items) == 1
-    first = r._pub_cmd.items[0]
-    assert messages.decode(first, "cmd")["k"] == 0
-    r._handle_pose(pose0)  # the plant asks again: the answer was lost
-    r._try_step()
-    assert r._pub_cmd.items == [first, first]  # the same command, the agent did not step again
+    r, pose0, cmds = _robot_past_tick_0("realtime")
+    assert r.counters["ticks"] == 1 and len(cmds) == 1
+    first = cmds[0]
+    assert first["k"] == 0
+    r.on_pose(("pose", "R0"), pose0)  # the plant asks again: the answer was lost
+    assert cmds == [first, first]  # the same command, the agent did not step again
     assert r.counters["ticks"] == 1 and r.counters["answered_again"] == 1
     assert r.counters["dropped_stale"] == 0
     # later ticks are not repeated: a duplicate of tick 1 is stale as before
-    pose1 = messages.pose("R0", 1, 0.01, (23.03, 25.0, 0.0))
-    r._handle_pose(pose1)
-    r._try_step()
-    r._handle_pose(pose1)
+    pose1 = {"kind": "pose", "id": "R0", "k": 1, "t": 0.01, "pose": (23.03, 25.0, 0.0)}
+    r.on_pose(("pose", "R0"), pose1)
+    r.on_pose(("pose", "R0"), pose1)
     assert r.counters["dropped_stale"] == 1 and r.counters["answered_again"] == 1
-    assert len(r._pub_cmd.items) == 3
+    assert len(cmds) == 3
 
 
 def test_lockstep_robot_drops_a_repeated_pose():
-    r, pose0 = _robot_past_tick_0("lockstep")
-    r._handle_pose(pose0)
+    r, pose0, cmds = _robot_past_tick_0("lockstep")
+    r.on_pose(("pose", "R0"), pose0)
     assert r.counters["dropped_stale"] == 1 and r.counters["answered_again"] == 0
-    assert len(r._pub_cmd.items) == 1
+    assert len(cmds) == 1
 
 
 def test_realtime_plant_repeats_tick_0_to_robots_that_have_not_answered(tmp_path):
     topo = load_topology(TRIANGLE)
     plant = PlantProcess(topo, "x", tmp_path, NOWHERE, "realtime",
                          start_timeout=3 * FIRST_POSE_RESEND_S + 0.1)
-    plant._pub_pose = {rid: Sent() for rid in topo.robot_ids}
+    sent: dict[str, list] = {rid: [] for rid in topo.robot_ids}
+    plant.bus = MemoryBus()
+    plant.bus.tap = lambda topic, m: sent[m["id"]].append(m) if topic[0] == "pose" else None
     plant.expected = set(topo.robot_ids)
+
+    def answer(rid: str) -> None:  # what the Zenoh bus hands the plant for a robot's cmd
+        plant.q.put(("cmd", (("cmd", rid), {"kind": "cmd", "id": rid, "k": 0, "u": (1.0, 0.0),
+                                            "diag": {}}, time.perf_counter())))
+
     # R0 and R1 have answered tick 0; R2 and R3 have not
     for rid in ("R0", "R1"):
-        plant.q.put(("cmd", (keys.cmd("x", rid), messages.cmd(rid, 0, (1.0, 0.0), {}),
-                             time.perf_counter())))
+        answer(rid)
     latest, arrived_k = dict.fromkeys(topo.robot_ids), {}
     t0 = time.monotonic()
-    plant._await_first_commands(latest, arrived_k, time.perf_counter())
+    plant.await_first_commands(latest, arrived_k, time.perf_counter())
     waited = time.monotonic() - t0
     assert waited >= plant.start_timeout - 0.05  # R2, R3 never answered: the whole wait
     assert arrived_k == {"R0": 0, "R1": 0}
     for rid in ("R0", "R1"):
-        assert plant._pub_pose[rid].items == []
+        assert sent[rid] == []
     for rid in ("R2", "R3"):
-        sent = [messages.decode(b, "pose") for b in plant._pub_pose[rid].items]
-        assert 2 <= len(sent) <= 3, len(sent)  # every FIRST_POSE_RESEND_S (3 on time)
-        assert all(m["k"] == 0 and m["id"] == rid and m["t"] == 0.0 for m in sent)
-        assert tuple(sent[0]["pose"]) == tuple(plant.plant.poses[rid])
+        assert 2 <= len(sent[rid]) <= 3, len(sent[rid])  # every FIRST_POSE_RESEND_S (3 on time)
+        assert all(m["k"] == 0 and m["id"] == rid and m["t"] == 0.0 for m in sent[rid])
+        assert tuple(sent[rid][0]["pose"]) == tuple(plant.plant.poses[rid])
     resent = plant.counters["first_pose_resent"]
-    assert resent == sum(len(plant._pub_pose[r].items) for r in ("R2", "R3"))
+    assert resent == sum(len(sent[r]) for r in ("R2", "R3"))
     # once they answer, the wait ends at once and nothing more is sent
     for rid in ("R2", "R3"):
-        plant.q.put(("cmd", (keys.cmd("x", rid), messages.cmd(rid, 0, (1.0, 0.0), {}),
-                             time.perf_counter())))
+        answer(rid)
     t0 = time.monotonic()
-    plant._await_first_commands(latest, arrived_k, time.perf_counter())
+    plant.await_first_commands(latest, arrived_k, time.perf_counter())
     assert time.monotonic() - t0 < FIRST_POSE_RESEND_S
     assert plant.counters["first_pose_resent"] == resent
 

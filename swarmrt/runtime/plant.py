@@ -2,10 +2,14 @@
 
 Lockstep (default): publish every robot's pose of tick k, wait until every expected robot has
 sent its command of tick k, record the row, integrate, go on — deterministic and as fast as the
-swarm answers. Real time: tick on wall time at 1/dt, from the moment every robot has answered
-tick 0 (its pose is published again every 0.2 s to a robot that has not: on a lossy link the
-pose or the answer may be lost); a command of tick k that has not arrived when tick k+1 is due
-is a *deadline miss*, and the plant holds the robot's last command.
+swarm answers. That protocol is :class:`~swarmrt.tick.plant.PlantTicker`, the same code that
+runs in ``swarmrt sim``; this module gives it a :class:`~swarmrt.runtime.zbus.ZenohBus`, says
+which robots are gone, watches for stalls and publishes the counters.
+
+Real time: tick on wall time at 1/dt, from the moment every robot has answered tick 0 (its
+pose is published again every 0.2 s to a robot that has not: on a lossy link the pose or the
+answer may be lost); a command of tick k that has not arrived when tick k+1 is due is a
+*deadline miss*, and the plant holds the robot's last command.
 
 Expected robots: all of them at the start (the plant waits for every robot's liveliness token
 and the supervisor's before tick 0, up to ``--start-timeout`` seconds, then fails naming who is
@@ -42,7 +46,7 @@ from typing import Any
 
 from swarmrt import keys, messages
 from swarmrt.agent import Output
-from swarmrt.messages import BadMessage
+from swarmrt.bus import CONTROL, Message, Topic
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
 from swarmrt.runtime.histogram import Histogram
@@ -53,6 +57,7 @@ from swarmrt.runtime.proc import (
     watch_parent,
     zenoh_options,
 )
+from swarmrt.runtime.zbus import ZenohBus
 from swarmrt.runtime.zconfig import (
     ZenohOptions,
     declare_publisher,
@@ -61,6 +66,7 @@ from swarmrt.runtime.zconfig import (
     report_failure,
     unreliable_links,
 )
+from swarmrt.tick.plant import NO_ESTIMATE, PlantTicker, apply_commands, publish_tick
 from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
@@ -83,19 +89,20 @@ class PlantProcess:
         base_dir: Path | None = None,
         membership: str = "liveliness",
         stall_timeout: float = DEFAULT_STALL_TIMEOUT_S,
+        plant: Any = None,  # in place of the kinematic Plant (an object with its interface)
     ):
         self.topology = topology
-        self.membership = membership  # who says a robot's process is gone (module docstring)
-        self.stall_timeout = stall_timeout  # 0: wait for ever
         self.base_dir = base_dir  # where ``file.py:Class`` agents are found (the topology's folder)
         self.run_id = keys.check_run_id(run_id)
         self.run_dir = Path(run_dir)
         self.zopts = zopts
         self.clock = clock
+        self.membership = membership  # who says a robot's process is gone (module docstring)
+        self.stall_timeout = stall_timeout  # 0: wait for ever
         self.start_timeout = start_timeout
         self.stop = stop or threading.Event()
         self.ids = topology.robot_ids
-        self.plant = Plant(topology)
+        self.plant = plant if plant is not None else Plant(topology)
         self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
         self.supervisor_up = False
@@ -121,31 +128,29 @@ class PlantProcess:
         # lockstep (see _run_lockstep): Zenoh threads and the main thread hold this lock while
         # they touch the tick's state
         self._lock = threading.RLock()
-        self._lockstep = False
+        self.ticker: PlantTicker | None = None  # lockstep, once ticking
         self._closing = False
-        self._finished = threading.Event()
         self.failures: list[BaseException] = []  # raised in a Zenoh callback: exit 1
 
-    def _on_cmd(self, sample) -> None:
-        at = time.perf_counter()
-        key, data = str(sample.key_expr), sample.payload.to_bytes()
-        if self._lockstep:
-            with self._lock:
-                if self._lockstep and not self._closing:  # (checked again: under the lock)
-                    self._lockstep_cmd(key, data)
-                    return
-        self.q.put(("cmd", (key, data, at)))
+    # -- callbacks (Zenoh threads; the bus holds the lock) -----------------------------------------
+
+    def _on_cmd(self, topic: Topic, m: Message) -> None:
+        if m["id"] not in self.plant.poses:  # a cmd key of no robot of the run
+            self.counters["dropped_bad"] += 1
+            return
+        ticker = self.ticker
+        if ticker is not None:
+            ticker.on_cmd(topic, m)
+        else:
+            self.q.put(("cmd", (topic, m, time.perf_counter())))
 
     def _on_alive(self, sample) -> None:
         self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
 
-    def _on_control(self, sample) -> None:
-        try:
-            m = messages.decode(sample.payload.to_bytes(), "event")
-        except BadMessage:
-            return  # the supervisor's orders only; anything else is not for the plant
+    def _on_control(self, topic: Topic, m: Message) -> None:
         if m["what"] == "member_exit" and m["robot"] in self.plant.poses:
             self.q.put(("exit", m["robot"]))
+        # the supervisor's other orders (stop) are for the robots: the plant ends on its own
 
     def run(self) -> int:
         import zenoh
@@ -162,19 +167,19 @@ class PlantProcess:
         try:
             run = self.run_id
             fail = report_failure("plant", self.stop, self.failures)
-            sub_cmd = session.declare_subscriber(keys.all_cmds(run), direct(self._on_cmd, fail))
+            self.bus = bus = ZenohBus(session, run, self.zopts, self._lock, self.counters,
+                                      lambda: self._closing, fail)
+            for rid in self.ids:  # publishers first (a handler may publish at once)
+                bus.publisher(("pose", rid))
+            bus.publisher(("clock",))
+            self._pub_event = declare_publisher(session, keys.event(run), self.zopts)
+            self._pub_stats = declare_publisher(session, keys.stats(run, "plant"), self.zopts)
+            bus.subscribe(("cmd", "*"), self._on_cmd)
+            if self.membership == "launcher":
+                bus.subscribe(CONTROL, self._on_control)
             sub_alive = session.liveliness().declare_subscriber(
                 keys.all_alive(run), direct(self._on_alive, fail), history=True
             )
-            subs = [sub_cmd, sub_alive]
-            if self.membership == "launcher":
-                subs.append(session.declare_subscriber(keys.control(run),
-                                                       direct(self._on_control, fail)))
-            self._pub_pose = {rid: declare_publisher(session, keys.pose(run, rid), self.zopts)
-                              for rid in self.ids}
-            self._pub_clock = declare_publisher(session, keys.clock(run), self.zopts)
-            self._pub_event = declare_publisher(session, keys.event(run), self.zopts)
-            self._pub_stats = declare_publisher(session, keys.stats(run, "plant"), self.zopts)
             token = session.liveliness().declare_token(keys.alive(run, "plant"))
             try:
                 if not self._wait_for_robots():
@@ -195,8 +200,8 @@ class PlantProcess:
                 self._event("run_end", detail=end)
                 time.sleep(0.05)  # let the last messages leave before the session closes
                 token.undeclare()
-                for sub in subs:
-                    sub.undeclare()
+                bus.undeclare()
+                sub_alive.undeclare()
         finally:
             session.close()
         if self.failures:
@@ -229,10 +234,12 @@ class PlantProcess:
 
     def _robot_gone(self, rid: str) -> None:
         """``rid``'s process is gone: no longer waited for, driven with (0, 0)."""
-        if rid in self.expected:
+        if self.ticker is not None:
+            self.ticker.robot_gone(rid)
+            return
+        if rid in self.expected:  # real time (or before the first tick)
             self.expected.discard(rid)
-            k = getattr(self, "_k", 0)  # the first tick recorded without it
-            self.counters["lost_at_tick"][rid] = k + 1 if rid in getattr(self, "_got", ()) else k
+            self.counters["lost_at_tick"][rid] = self.counters["ticks"]
         self.plant.set_command(rid, 0.0, 0.0)
 
     def _wait_for_robots(self) -> bool:
@@ -268,47 +275,28 @@ class PlantProcess:
                 self._handle_alive(*payload)
         return False
 
-    def _decode_cmd(self, key: str, payload: bytes) -> dict | None:
-        try:
-            m = messages.decode(payload, "cmd")
-        except BadMessage:
-            self.counters["dropped_bad"] += 1
-            return None
-        if m["id"] != keys.robot_of(key) or m["id"] not in self.plant.poses:
-            self.counters["dropped_bad"] += 1
-            return None
-        self.counters["received"] += 1
-        return m
-
-    def _publish_tick(self, k: int, t: float) -> None:
-        self._pub_clock.put(
-            messages.encode({"v": messages.SCHEMA_VERSION, "kind": "clock", "k": k, "t": t,
-                             "live": sorted(self.expected)})
-        )
-        self._publish_poses(self.ids, k, t)
-
-    def _publish_poses(self, rids, k: int, t: float) -> None:
-        for rid in rids:
-            self._pub_pose[rid].put(messages.pose(rid, k, t, self.plant.poses[rid]))
-
     # -- lockstep ----------------------------------------------------------------------------
     #
     # Run to completion: the Zenoh thread that receives the last expected command of tick k
-    # records row k, integrates and publishes tick k+1 (under self._lock), so a tick costs no
-    # hand-over to another thread per command. The main thread handles liveliness changes (a
-    # robot gone may complete the tick), the counters once a second and stop.
+    # records row k, integrates and publishes tick k+1 (the ticker, under self._lock), so a tick
+    # costs no hand-over to another thread per command. The main thread handles liveliness and
+    # exits (a robot gone may complete the tick), stalls, the counters once a second and stop.
 
     def _run_lockstep(self, recorder: Recorder) -> bool:
         last_stats = time.monotonic()
+        dt, ticks = self.topology.sim.dt, self.topology.ticks
+        ticker = PlantTicker(self.plant, recorder, self.bus, self.ids, dt, ticks,
+                             counters=self.counters)
         with self._lock:
-            self._recorder = recorder
-            self._lockstep = True
-            self._begin_tick(0)
+            ticker.expected = set(self.expected)
+            self.ticker = ticker
+            ticker.begin(0)
         q = self.q
-        while not self._finished.is_set():
+        while not ticker.finished:
             if self.stop.is_set():
                 with self._lock:
                     self._closing = True
+                    ticker.halted = True
                 return False
             try:
                 kind, payload = q.get(timeout=0.05)
@@ -317,15 +305,15 @@ class PlantProcess:
             with self._lock:
                 if kind == "alive":
                     self._handle_alive(*payload)
-                    self._finish_ticks()
                 elif kind == "exit":
                     self._robot_gone(payload)
-                    self._finish_ticks()
                 elif kind == "cmd":  # queued before lockstep began
-                    self._lockstep_cmd(*payload[:2])
+                    ticker.on_cmd(*payload[:2])
                 now = time.monotonic()
-                if self._stalled(now):
+                if ticker.stalled(self.stall_timeout, now):
+                    self._stall(ticker)
                     self._closing = True
+                    ticker.halted = True
                     return False
                 if now - last_stats > 1.0:
                     self._publish_stats(final=False, complete=False)
@@ -334,62 +322,14 @@ class PlantProcess:
             self._closing = True
         return True
 
-    def _stalled(self, now: float) -> bool:
-        """Has tick k waited longer than the stall timeout? Then say so, loudly, and stop."""
-        if not self.stall_timeout or now - self._tick_began <= self.stall_timeout:
-            return False
-        waiting = sorted(self.expected - self._got)
-        reason = (f"stall: no command of tick {self._k} from {', '.join(waiting) or 'nobody'} "
+    def _stall(self, ticker: PlantTicker) -> None:
+        """Tick k waited longer than the stall timeout: say so, loudly (the run ends)."""
+        waiting = ticker.waiting_for()
+        reason = (f"stall: no command of tick {ticker.k} from {', '.join(waiting) or 'nobody'} "
                   f"in {self.stall_timeout:g} s (--stall-timeout); the run is incomplete")
-        self.stalled = {"reason": reason, "waiting": waiting, "tick": self._k}
+        self.stalled = {"reason": reason, "waiting": waiting, "tick": ticker.k}
         print(f"plant: {reason}", file=sys.stderr, flush=True)
-        self._event("stall", detail=dict(self.stalled), t=self._k * self.topology.sim.dt)
-        return True
-
-    def _begin_tick(self, k: int) -> None:
-        self._tick_began = time.monotonic()
-        self._k = k
-        self._got: set[str] = set()
-        self._outs: dict[str, Output | None] = dict.fromkeys(self.ids)
-        self.plant.disturb(k)
-        self._publish_tick(k, k * self.topology.sim.dt)
-
-    def _lockstep_cmd(self, key: str, data: bytes) -> None:
-        m = self._decode_cmd(key, data)
-        if m is None:
-            return
-        rid = m["id"]
-        if m["k"] != self._k or rid in self._got:  # another tick, or a duplicate of this one
-            self.counters["dropped_stale"] += 1
-            return
-        self.expected.add(rid)
-        self._got.add(rid)
-        self._outs[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
-        self._finish_ticks()
-
-    def _finish_ticks(self) -> None:
-        """Record and integrate every tick whose expected commands are all in; begin the next."""
-        ticks = self.topology.ticks
-        while self.expected <= self._got and not self._finished.is_set():
-            if self.stop.is_set():
-                return
-            k, outs = self._k, self._outs
-            self._recorder.write(k, self.plant.poses, outs)
-            self.counters["ticks"] = k + 1
-            absent = self.counters["absent_ticks_by_robot"]
-            for rid, out in outs.items():
-                if out is None:
-                    absent[rid] += 1
-            if k == ticks:
-                self._finished.set()
-                return
-            for rid, out in outs.items():
-                if out is not None:
-                    self.plant.set_command(rid, *out.cmd)
-                elif rid not in self.expected:
-                    self.plant.set_command(rid, 0.0, 0.0)
-            self.plant.advance()
-            self._begin_tick(k + 1)
+        self._event("stall", detail=dict(self.stalled), t=ticker.k * self.topology.sim.dt)
 
     # -- real time ---------------------------------------------------------------------------
 
@@ -414,10 +354,13 @@ class PlantProcess:
             self._drain_realtime(0.0, latest, arrived_k, sent_at, k - 1)
             if k > 0:
                 self.tick_jitter_ms.add((time.perf_counter() - due) * 1e3)
-                for rid in self.expected:
-                    if arrived_k.get(rid, -1) < k - 1:
+                fresh: dict[str, Output | None] = {}
+                for rid in self.ids:
+                    on_time = arrived_k.get(rid, -1) >= k - 1
+                    if rid in self.expected and not on_time:
                         misses[rid] += 1
                         self.counters["deadline_misses"] += 1
+                    fresh[rid] = latest[rid] if on_time else None
                 # a robot no longer expected (its process is gone) drives with (0, 0): its row
                 # says unknown (nan), as in lockstep, not the last command it sent
                 recorder.write(k - 1, prev_poses,
@@ -425,23 +368,18 @@ class PlantProcess:
                 self.counters["ticks"] = k
                 if k - 1 == ticks:
                     break
-                for rid in self.ids:
-                    out = latest[rid]
-                    if rid not in self.expected:
-                        self.plant.set_command(rid, 0.0, 0.0)
-                    elif out is not None:
-                        self.plant.set_command(rid, *out.cmd)  # held when no new command came
+                apply_commands(self.plant, fresh, self.expected)
                 self.plant.advance()
             if self.stop.is_set():
                 return False
             self.plant.disturb(k)
             prev_poses = dict(self.plant.poses)
             sent_at = time.perf_counter()
-            self._publish_tick(k, k * dt)
+            publish_tick(self.bus, k, k * dt, self.plant.poses, self.expected)
             if k == 0:
                 # the clock starts once every robot has answered tick 0: a robot's first answer
                 # also sets up its routes and warms its code (15 of 16 robots missed it, here)
-                self._await_first_commands(latest, arrived_k, sent_at)
+                self.await_first_commands(latest, arrived_k, sent_at)
                 start = time.perf_counter()
             now_m = time.monotonic()
             if now_m - last_stats > 1.0:
@@ -449,7 +387,7 @@ class PlantProcess:
                 last_stats = now_m
         return True
 
-    def _await_first_commands(self, latest, arrived_k: dict[str, int], sent_at: float) -> None:
+    def await_first_commands(self, latest, arrived_k: dict[str, int], sent_at: float) -> None:
         """Wait (up to ``start_timeout`` s) until every expected robot has answered tick 0,
         publishing tick 0's pose again every FIRST_POSE_RESEND_S to those that have not: on a
         link that loses messages the first pose or its answer may be lost, and a robot answers
@@ -461,7 +399,7 @@ class PlantProcess:
             if not waiting:
                 return
             if now >= resend_at:
-                self._publish_poses(waiting, 0, 0.0)
+                publish_tick(self.bus, 0, 0.0, self.plant.poses, None, waiting)
                 self.counters["first_pose_resent"] += len(waiting)
                 resend_at = now + FIRST_POSE_RESEND_S
             self._drain_realtime(0.01, latest, arrived_k, sent_at, 0)
@@ -481,17 +419,16 @@ class PlantProcess:
             elif kind == "exit":
                 self._robot_gone(payload)
             else:
-                key, data, arrived_at = payload
-                m = self._decode_cmd(key, data)
-                if m is not None:
-                    rid = m["id"]
-                    if arrived_k.get(rid, -1) < m["k"] <= newest:
-                        arrived_k[rid] = m["k"]
-                        self.expected.add(rid)
-                        latest[rid] = Output(cmd=m["u"], publish=(0.0,) * 5, diag=m["diag"])
-                        self.cmd_latency_ms.add((arrived_at - sent_at) * 1e3)
-                    else:
-                        self.counters["dropped_stale"] += 1
+                _, m, arrived_at = payload
+                rid = m["id"]
+                self.counters["received"] += 1
+                if arrived_k.get(rid, -1) < m["k"] <= newest:
+                    arrived_k[rid] = m["k"]
+                    self.expected.add(rid)
+                    latest[rid] = Output(cmd=m["u"], publish=NO_ESTIMATE, diag=m["diag"])
+                    self.cmd_latency_ms.add((arrived_at - sent_at) * 1e3)
+                else:
+                    self.counters["dropped_stale"] += 1
             try:
                 kind, payload = self.q.get_nowait()
             except queue.Empty:
@@ -500,10 +437,12 @@ class PlantProcess:
     def _publish_stats(self, final: bool, complete: bool) -> None:
         counters = dict(self.counters, final=final, complete=complete, clock=self.clock,
                         disturbances=self.plant.applied)
-        if self._lockstep:  # what the tick in progress waits for (a stall names them)
+        counters.update(getattr(self.plant, "extra_stats", dict)())  # e.g. a plant's watchdog
+        ticker = self.ticker
+        if ticker is not None:  # what the tick in progress waits for (a stall names them)
             with self._lock:
-                counters["k"] = self._k
-                counters["waiting_for"] = sorted(self.expected - self._got)
+                counters["k"] = ticker.k
+                counters["waiting_for"] = ticker.waiting_for()
         if self.clock == "realtime":
             n = max(1, self.counters["ticks"] * max(1, len(self.ids)))
             counters["deadline_miss_rate"] = self.counters["deadline_misses"] / n

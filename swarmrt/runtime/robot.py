@@ -2,36 +2,25 @@
 
 It subscribes to exactly what the robot may hear — its own pose from the plant and the estimate
 keys of its in-neighbours (a follower not pinned to the leader never subscribes to the leader's
-keys) — and publishes its estimate and its command.
+keys) — and publishes its estimate and its command. *When* the agent steps is the tick
+protocol's business, :class:`~swarmrt.tick.robot.RobotTicker`, the same code that runs in
+``swarmrt sim``: this module gives it a :class:`~swarmrt.runtime.zbus.ZenohBus` and says which
+neighbours are gone — with ``--membership liveliness`` (roles started by hand) when a
+neighbour's liveliness token disappears, with ``--membership launcher`` (``swarmrt up``) when
+the supervisor relays the launcher's word that its process exited (``member_exit`` on the
+control key; liveliness is then not watched).
 
-Run to completion: the Zenoh thread that receives a sample decodes it, feeds the
-:class:`~swarmrt.node.RobotNode` and, when the tick is complete, steps the agent and publishes —
-all under one lock, so the agent code is the same single-threaded code that runs in the
-in-process simulator. Handing each sample to a main thread instead cost a thread wake-up per
-message (~0.1 ms of CPU and of latency on this kind of machine: docs/benchmarks.md); the main
-thread only publishes the counters once a second and retries a rejoin that is still listening.
-
-Lockstep: on ``pose(k)`` the robot waits until every expected in-neighbour's message of tick
-k−1 has arrived, then steps, however long that takes. A neighbour whose process is gone is no
-longer expected (and what it said is forgotten) until it speaks again — gone meaning its
-liveliness token disappeared (``--membership liveliness``, roles started by hand), or the
-launcher said its process exited (``--membership launcher``: ``swarmrt up``, relayed by the
-supervisor as ``member_exit`` on the control key; liveliness is then not watched at all); a
-restarted robot (``--rejoin``, ``--standby``) expects only the neighbours it has heard since it
-joined. Real time: the robot steps as soon as ``pose(k)`` arrives, with the latest messages
-delivered; a repeated pose of tick 0 (the plant asks again when the answer did not come) is
-answered with the same command.
+Run to completion: the Zenoh thread that receives a sample decodes it, feeds the ticker and,
+when the tick is complete, steps the agent and publishes — all under one lock, so the agent
+code is the same single-threaded code that runs in the in-process simulator. Handing each
+sample to a main thread instead cost a thread wake-up per message (~0.1 ms of CPU and of
+latency on this kind of machine: docs/benchmarks.md); the main thread only publishes the
+counters once a second and retries a rejoin that is still listening.
 
 Hostile input (counted, never fatal). ``dropped_bad``: not a valid message of the expected kind,
 a valid message whose ``id`` is not the robot its key names (R1's estimate on R2's key, R3's pose
 on R1's pose key), or an unknown control order. ``dropped_stale``: a valid message whose tick
-cannot be genuine — at most one message per (source, tick) is accepted, the first, so a
-duplicate or older tick is dropped; so is an estimate more than one tick ahead of the newest
-pose this robot has seen (a neighbour can be at most one tick ahead: the plant does not publish
-pose k+1 before this robot's command of k) and, in lockstep, a pose other than the next tick.
-What these rules cannot catch is a forger that sends the right id and the right tick before the
-genuine sender (or, before this robot's first pose, any tick): only authenticated sessions (TLS,
-access control) can.
+cannot be genuine (the ticker's rules: swarmrt.tick.robot).
 """
 
 from __future__ import annotations
@@ -46,8 +35,8 @@ from typing import Any
 
 from swarmrt import keys, messages
 from swarmrt.agent import make_agent
+from swarmrt.bus import CONTROL, Message, Topic, cmd_topic, estimate_topic
 from swarmrt.linkfault import FaultyLinks, counters_to_wire
-from swarmrt.messages import BadMessage
 from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.runtime.histogram import Histogram
 from swarmrt.runtime.proc import (
@@ -57,6 +46,7 @@ from swarmrt.runtime.proc import (
     watch_parent,
     zenoh_options,
 )
+from swarmrt.runtime.zbus import ZenohBus
 from swarmrt.runtime.zconfig import (
     ZenohOptions,
     declare_publisher,
@@ -64,12 +54,12 @@ from swarmrt.runtime.zconfig import (
     open_session,
     report_failure,
 )
+from swarmrt.tick.robot import RobotTicker
 from swarmrt.topology import Topology, load_topology
 
 STATS_EVERY_S = 1.0
 LINGER_S = 0.05
 MAIN_WAKE_S = 0.1
-REJOIN_WAIT_S = 1.0
 
 
 class RobotProcess:
@@ -87,11 +77,11 @@ class RobotProcess:
         membership: str = "liveliness",
     ):
         self.topology = topology
-        self.membership = membership
         self.id = robot_id
         self.run_id = keys.check_run_id(run_id)
         self.zopts = zopts
         self.clock = clock
+        self.membership = membership
         self.stop = stop or threading.Event()
         spec = topology.robot(robot_id)
         # the network faults of the topology, applied on the receiving side exactly as in `sim`;
@@ -101,38 +91,20 @@ class RobotProcess:
         # a ``file.py:Class`` agent is found relative to the topology file (as in ``sim``)
         agent = make_agent(spec, topology, base_dir)
         self.node = RobotNode(agent, robot_id, nbrs, link_filter or links)
-        # a restarted robot waits only for in-neighbours it has heard since it joined: one that
-        # died before it subscribed (no liveliness event will come) would block it for good
-        self.expected: dict[str, bool] = dict.fromkeys(nbrs, not rejoin)
+        self.rejoin = rejoin  # restarted mid-run: initialise from what the neighbours say
         # every handler runs under this lock (Zenoh threads and the main thread); reentrant in
         # case a put ever delivers to this session's own subscribers synchronously
         self._lock = threading.RLock()
         self._closing = False
         self.failures: list[BaseException] = []  # raised in a Zenoh callback: exit 1
-        self.counters: dict[str, Any] = {
-            "pid": os.getpid(),
-            "sent": 0,
-            "received": 0,
-            "dropped_bad": 0,
-            "dropped_stale": 0,
-            "ticks": 0,
-            "answered_again": 0,
-        }
-        self._first_cmd: bytes | None = None  # the answer to tick 0 (real time may ask again)
-        self._pending_pose: tuple[int, float, tuple[float, float, float]] | None = None
-        self._last_k = -1
-        self._pose_k: int | None = None  # newest pose tick accepted
-        self._est_k: dict[str, int] = {}  # per in-neighbour: newest estimate tick accepted
         # wall-clock one-way latency per in-link [ms]: arrival time − the publisher's Zenoh
         # timestamp (HLC, wall clock; zconfig turns timestamping on). Meaningful on one machine
         # (network namespaces) or clock-synchronised hosts; a measurement only, never used
         # by the control. Reported in stats links[...]["wall_latency_ms"] (p50, p99, max, mean and
         # n = estimates that reached the process, before the tick checks: the transport's count).
         self._wall_lat: dict[str, tuple[Histogram, list[float]]] = {}
-        self._started = False
-        self.rejoin = rejoin  # restarted mid-run: initialise from what the neighbours say
-        self._heard: dict[str, tuple[float, ...]] = {}
-        self._born = time.monotonic()
+        self.ticker: RobotTicker | None = None
+        self.counters: dict[str, Any] = {"pid": os.getpid(), "dropped_bad": 0}
 
     def subscriptions(self) -> list[str]:
         """Every key expression this robot subscribes to (liveliness keys included)."""
@@ -144,34 +116,41 @@ class RobotProcess:
                 subs.append(keys.alive(run, j))
         return [*subs, keys.control(run)]
 
-    # -- callbacks: run to completion on the receiving Zenoh thread ------------------------------
+    # -- callbacks: run to completion on the receiving Zenoh thread, under the lock --------------
 
-    def _deliver(self, handle, *args) -> None:
-        """Handle one sample and step if the tick is now complete (a pose, the last estimate
-        awaited, or the token of the neighbour it was waiting for going away)."""
-        with self._lock:
-            if not self._closing:
-                handle(*args)
-                self._try_step()
+    def _measure(self, topic: Topic, sample) -> None:
+        if topic[0] != "estimate" or sample.timestamp is None:
+            return
+        latency_ms = (time.time() - sample.timestamp.get_time().timestamp()) * 1e3
+        lat = self._wall_lat.get(topic[1])
+        if lat is None:
+            lat = self._wall_lat[topic[1]] = (Histogram(0.05, 2000.0), [0.0])
+        h, total = lat
+        h.add(latency_ms)
+        total[0] += latency_ms
 
-    def _on_pose(self, sample) -> None:
-        self._deliver(self._handle_pose, sample.payload.to_bytes())
+    def _on_control(self, topic: Topic, m: Message) -> None:
+        if self.handle_control(m):
+            self.stop.set()
 
-    def _on_estimate(self, sample) -> None:
-        ts = sample.timestamp
-        lat = None if ts is None else (time.time() - ts.get_time().timestamp()) * 1e3
-        self._deliver(self._handle_estimate, str(sample.key_expr), sample.payload.to_bytes(), lat)
+    def handle_control(self, m: Message) -> bool:
+        """An order on the control key; True when it is ``stop``."""
+        if m["what"] == "stop":
+            return True
+        ticker = self.ticker
+        if m["what"] == "member_exit" and self.membership == "launcher" and ticker is not None:
+            if m["robot"] in ticker.expected:
+                ticker.neighbour_gone(m["robot"])
+                ticker.try_step()  # the neighbour that exited may have been the one waited for
+            return False  # the exit of a robot this one does not hear: nothing to do
+        self.counters["dropped_bad"] += 1  # "stop" and "member_exit" are the only orders
+        return False
 
     def _on_alive(self, sample) -> None:
-        self._deliver(self._handle_alive, keys.last_chunk(str(sample.key_expr)), sample.kind)
-
-    def _on_control(self, sample) -> None:
-        data = sample.payload.to_bytes()
         with self._lock:
-            if self._handle_control(data):
-                self.stop.set()
-            elif not self._closing:
-                self._try_step()  # a neighbour that exited may have been the one waited for
+            if not self._closing and self.ticker is not None and sample.kind == self._delete:
+                self.ticker.neighbour_gone(keys.last_chunk(str(sample.key_expr)))
+                self.ticker.try_step()
 
     # -- main loop -------------------------------------------------------------------------------
 
@@ -188,26 +167,26 @@ class RobotProcess:
                 if not sys.stdin.readline() or self.stop.is_set():
                     return 0
                 print("taking over", flush=True)  # the log tells a spare from a robot
-                self._born = time.monotonic()
             run, rid = self.run_id, self.id
-            # publishers first: a sample may be handled (and the agent step) as soon as its
-            # subscriber is declared
-            self._pub_est = declare_publisher(session, keys.estimate(run, rid), self.zopts)
-            self._pub_cmd = declare_publisher(session, keys.cmd(run, rid), self.zopts)
-            self._pub_stats = declare_publisher(session, keys.stats(run, rid), self.zopts)
             self._delete = zenoh.SampleKind.DELETE
             fail = report_failure(f"robot {rid}", self.stop, self.failures)
-            subs = []
-            for key in self.subscriptions():
-                if key == keys.pose(run, rid):
-                    subs.append(session.declare_subscriber(key, direct(self._on_pose, fail)))
-                elif key == keys.control(run):
-                    subs.append(session.declare_subscriber(key, direct(self._on_control, fail)))
-                elif key.endswith("/estimate"):
-                    subs.append(session.declare_subscriber(key, direct(self._on_estimate, fail)))
-                else:
-                    subs.append(session.liveliness().declare_subscriber(
-                        key, direct(self._on_alive, fail)))
+            bus = ZenohBus(session, run, self.zopts, self._lock, self.counters,
+                           lambda: self._closing, fail, self._measure)
+            self.ticker = ticker = RobotTicker(self.node, bus, self.clock, rejoin=self.rejoin)
+            ticker.counters.update(self.counters)
+            self.counters = bus.counters = ticker.counters
+            # publishers first: a sample may be handled (and the agent step) as soon as its
+            # subscriber is declared
+            bus.publisher(estimate_topic(rid))
+            bus.publisher(cmd_topic(rid))
+            self._pub_stats = declare_publisher(session, keys.stats(run, rid), self.zopts)
+            ticker.subscribe()
+            bus.subscribe(CONTROL, self._on_control)
+            lsubs = []
+            if self.membership == "liveliness":
+                lsubs = [session.liveliness().declare_subscriber(
+                    keys.alive(run, j), direct(self._on_alive, fail))
+                    for j in self.node.in_neighbours]
             token = session.liveliness().declare_token(keys.alive(run, rid))
             try:
                 self._loop()
@@ -215,7 +194,8 @@ class RobotProcess:
                 self._publish_stats(final=True)
                 time.sleep(LINGER_S)  # let the final counters leave before the session closes
                 token.undeclare()
-                for s in subs:
+                bus.undeclare()
+                for s in lsubs:
                     s.undeclare()
         finally:
             session.close()
@@ -224,125 +204,17 @@ class RobotProcess:
     def _loop(self) -> None:
         """Samples are handled by the Zenoh threads (see the module docstring); this thread
         publishes the counters and retries a step that waits for time (a rejoin listening)."""
+        assert self.ticker is not None
         next_stats = time.monotonic() + STATS_EVERY_S
         while not self.stop.wait(MAIN_WAKE_S):
             with self._lock:
-                self._try_step()
+                self.ticker.try_step()
                 now = time.monotonic()
                 if now >= next_stats:
                     self._publish_stats(final=False)
                     next_stats = now + STATS_EVERY_S
         with self._lock:
             self._closing = True  # samples still arriving are ignored from now on
-
-    def _handle_pose(self, payload: bytes) -> None:
-        try:
-            m = messages.decode(payload, "pose")
-        except BadMessage:
-            self.counters["dropped_bad"] += 1
-            return
-        if m["id"] != self.id:  # another robot's pose on this robot's key
-            self.counters["dropped_bad"] += 1
-            return
-        k, newest = m["k"], self._pose_k
-        if k == 0 == self._last_k and self.clock == "realtime":  # _first_cmd is set
-            # the real-time plant repeats tick 0 until it has this robot's answer: the answer
-            # was lost, send it again (the same command: the agent does not step twice)
-            self._pub_cmd.put(self._first_cmd)
-            self.counters["answered_again"] += 1
-            return
-        if newest is not None and (k <= newest or (self.clock == "lockstep" and k != newest + 1)):
-            self.counters["dropped_stale"] += 1
-            return
-        self.counters["received"] += 1
-        self._pose_k = k
-        self._pending_pose = (k, m["t"], m["pose"])
-
-    def _handle_estimate(self, key: str, payload: bytes, latency_ms: float | None = None) -> None:
-        try:
-            m = messages.decode(payload, "estimate")
-        except BadMessage:
-            self.counters["dropped_bad"] += 1
-            return
-        src = keys.robot_of(key)
-        if m["id"] != src:  # a valid message on the wrong key
-            self.counters["dropped_bad"] += 1
-            return
-        if latency_ms is not None:  # every estimate that reached this process, whatever its tick
-            lat = self._wall_lat.get(src)
-            if lat is None:
-                lat = self._wall_lat[src] = (Histogram(0.05, 2000.0), [0.0])
-            h, total = lat
-            h.add(latency_ms)
-            total[0] += latency_ms
-        k, last = m["k"], self._est_k.get(src)
-        if (last is not None and k <= last) or (self._pose_k is not None and k > self._pose_k + 1):
-            self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
-            return
-        self.counters["received"] += 1
-        self._heard[src] = m["z"]
-        if self.node.receive(src, k, m["z"]):
-            self._est_k[src] = k
-            self.expected[src] = True
-
-    def _handle_alive(self, src: str, kind) -> None:
-        if kind == self._delete:
-            self._neighbour_gone(src)
-
-    def _neighbour_gone(self, src: str) -> None:
-        self.expected[src] = False
-        self.node.forget(src)
-        self._est_k.pop(src, None)  # a restarted process may repeat the ticks it joins at
-
-    def _handle_control(self, payload: bytes) -> bool:
-        try:
-            m = messages.decode(payload, "event")
-        except BadMessage:
-            self.counters["dropped_bad"] += 1
-            return False
-        if m["what"] == "stop":
-            return True
-        if m["what"] == "member_exit" and self.membership == "launcher":
-            if m["robot"] in self.expected:
-                self._neighbour_gone(m["robot"])
-            return False  # the exit of a robot this one does not hear: nothing to do
-        self.counters["dropped_bad"] += 1  # "stop" and "member_exit" are the only orders
-        return False
-
-    def _try_step(self) -> None:
-        pend = self._pending_pose
-        if pend is None:
-            return
-        k, t, pose = pend
-        first = not self._started
-        if first:
-            if self.rejoin:
-                # a restarted robot listens (up to REJOIN_WAIT_S) before it speaks again
-                if not self._heard and time.monotonic() - self._born < REJOIN_WAIT_S:
-                    return
-                z0 = self.node.agent.rejoin(pose, self._heard)
-            else:
-                # tick −1: every robot publishes its initial message when the run starts (a
-                # robot that joins late publishes it as tick k−1 of the first tick it sees)
-                z0 = self.node.agent.initial_message(pose)
-            self._started = True
-            self._pub_est.put(messages.estimate(self.id, k - 1, z0))
-            self.counters["sent"] += 1
-        # a late joiner cannot wait for messages of k−1: they were sent before it subscribed
-        if self.clock == "lockstep" and not (first and k > 0):
-            expected = [j for j, e in self.expected.items() if e]
-            if self.node.missing(k, expected):
-                return
-        out = self.node.step(k, t, pose)
-        self._pending_pose = None
-        self._last_k = k
-        self._pub_est.put(messages.estimate(self.id, k, out.publish))
-        cmd = messages.cmd(self.id, k, out.cmd, out.diag)
-        if k == 0:
-            self._first_cmd = cmd
-        self._pub_cmd.put(cmd)
-        self.counters["sent"] += 2
-        self.counters["ticks"] += 1
 
     def _publish_stats(self, final: bool) -> None:
         links = {f"{src}->{self.id}": counters_to_wire(c) for src, c in self.node.links.items()}

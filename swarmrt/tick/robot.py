@@ -1,0 +1,164 @@
+"""A robot's side of the tick protocol, on any :class:`~swarmrt.bus.Bus`.
+
+The same code runs in a robot process (on :class:`~swarmrt.runtime.zbus.ZenohBus`) and in the
+in-process simulator (on :class:`~swarmrt.bus.MemoryBus`); only the bus differs. It owns a
+:class:`~swarmrt.node.RobotNode` (the agent and its inbox) and decides *when* the agent steps:
+
+* **Lockstep**: on ``pose(k)`` the robot waits until every expected in-neighbour's message of
+  tick k−1 has arrived, then steps, however long that takes. A neighbour the host declares gone
+  (:meth:`RobotTicker.neighbour_gone`: its process exited) is no longer expected, and what it
+  said is forgotten, until it speaks again. A restarted robot (``rejoin``) expects only the
+  neighbours it has heard since it joined, and a late joiner does not wait for messages of k−1
+  (they were sent before it subscribed).
+* **Real time**: the robot steps as soon as ``pose(k)`` arrives, with the latest messages
+  delivered; a repeated pose of tick 0 (the plant asks again when the answer did not come) is
+  answered with the same command, without a second step.
+
+Before its first step a robot publishes its initial message as tick k−1 (tick −1 at the start).
+
+Stale input (counted ``dropped_stale``, never fatal): at most one message per (source, tick) is
+accepted, the first, so a duplicate or an older tick is dropped; so is an estimate more than one
+tick ahead of the newest pose this robot has seen (a neighbour can be at most one tick ahead:
+the plant does not publish pose k+1 before this robot's command of k) and, in lockstep, a pose
+other than the next tick. What these rules cannot catch is a forger that sends the right id and
+the right tick before the genuine sender: only authenticated sessions (TLS, access control) can.
+Malformed messages never get here: the bus drops them (``dropped_bad``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from swarmrt.bus import Bus, Message, Topic, cmd_topic, estimate_topic, pose_topic
+from swarmrt.node import RobotNode
+
+REJOIN_WAIT_S = 1.0
+
+
+class RobotTicker:
+    """The tick logic of robot ``node.id``. Not thread-safe: the host serialises the calls."""
+
+    def __init__(self, node: RobotNode, bus: Bus, clock: str = "lockstep", rejoin: bool = False):
+        self.node = node
+        self.id = node.id
+        self.bus = bus
+        self.clock = clock
+        self.lockstep = clock == "lockstep"
+        self.rejoin = rejoin  # restarted mid-run: initialise from what the neighbours say
+        # a restarted robot waits only for in-neighbours it has heard since it joined: one that
+        # died before it subscribed (no word of its exit will come) would block it for good
+        self.expected: dict[str, bool] = dict.fromkeys(node.in_neighbours, not rejoin)
+        self.counters: dict[str, Any] = {
+            "sent": 0, "received": 0, "dropped_stale": 0, "ticks": 0, "answered_again": 0,
+        }
+        self._pose_topic = pose_topic(self.id)
+        self._est_topic = estimate_topic(self.id)
+        self._cmd_topic = cmd_topic(self.id)
+        self._first_cmd: Message | None = None  # the answer to tick 0 (real time may ask again)
+        self._pending: tuple[int, float, tuple[float, float, float]] | None = None
+        self._last_k = -1
+        self._pose_k: int | None = None  # newest pose tick accepted
+        self._est_k: dict[str, int] = {}  # per in-neighbour: newest estimate tick accepted
+        self._started = False
+        self._heard: dict[str, tuple[float, ...]] = {}
+        self.born = time.monotonic()
+
+    def subscribe(self) -> None:
+        """Subscribe to exactly what this robot may hear: its own pose and its (potential)
+        in-neighbours' estimates."""
+        self.bus.subscribe(self._pose_topic, self.on_pose)
+        for j in self.node.in_neighbours:
+            self.bus.subscribe(estimate_topic(j), self.on_estimate)
+
+    # -- input -----------------------------------------------------------------------------------
+
+    def on_pose(self, topic: Topic, m: Message) -> None:
+        self.pose(m)
+        self.try_step()
+
+    def on_estimate(self, topic: Topic, m: Message) -> None:
+        self.estimate(topic[1], m)
+        self.try_step()
+
+    def pose(self, m: Message) -> None:
+        k, newest = m["k"], self._pose_k
+        if k == 0 == self._last_k and not self.lockstep:  # _first_cmd is set
+            # the real-time plant repeats tick 0 until it has this robot's answer: the answer
+            # was lost, send it again (the same command: the agent does not step twice)
+            self.bus.publish(self._cmd_topic, self._first_cmd)  # type: ignore[arg-type]
+            self.counters["answered_again"] += 1
+            return
+        if newest is not None and (k <= newest or (self.lockstep and k != newest + 1)):
+            self.counters["dropped_stale"] += 1
+            return
+        self.counters["received"] += 1
+        self._pose_k = k
+        self._pending = (k, m["t"], m["pose"])
+
+    def estimate(self, src: str, m: Message) -> None:
+        k, last = m["k"], self._est_k.get(src)
+        if (last is not None and k <= last) or (self._pose_k is not None and k > self._pose_k + 1):
+            self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
+            return
+        self.counters["received"] += 1
+        self._heard[src] = m["z"]
+        if self.node.receive(src, k, m["z"]):
+            self._est_k[src] = k
+            self.expected[src] = True
+
+    def neighbour_gone(self, src: str) -> None:
+        """The host's word that ``src``'s process is gone: stop waiting for it, forget it."""
+        if src not in self.expected:
+            return
+        self.expected[src] = False
+        self.node.forget(src)
+        self._est_k.pop(src, None)  # a restarted process may repeat the ticks it joins at
+
+    # -- the step --------------------------------------------------------------------------------
+
+    def waiting_for(self) -> list[str]:
+        """Expected in-neighbours whose message of the pending tick's k−1 has not arrived."""
+        if self._pending is None:
+            return []
+        return self.node.missing(self._pending[0], [j for j, e in self.expected.items() if e])
+
+    def try_step(self) -> bool:
+        """Step the agent if the pending tick is complete; publish its estimate and command."""
+        pend = self._pending
+        if pend is None:
+            return False
+        k, t, pose = pend
+        first = not self._started
+        if first:
+            if self.rejoin:
+                # a restarted robot listens (up to REJOIN_WAIT_S) before it speaks again
+                if not self._heard and time.monotonic() - self.born < REJOIN_WAIT_S:
+                    return False
+                z0 = self.node.agent.rejoin(pose, self._heard)
+            else:
+                # tick −1: every robot publishes its initial message when the run starts (a
+                # robot that joins late publishes it as tick k−1 of the first tick it sees)
+                z0 = self.node.agent.initial_message(pose)
+            self._started = True
+            self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k - 1,
+                                               "z": tuple(z0)})
+            self.counters["sent"] += 1
+        # a late joiner cannot wait for messages of k−1: they were sent before it subscribed
+        if self.lockstep and not (first and k > 0):
+            expected = self.expected
+            if self.node.missing(k, [j for j in expected if expected[j]]):
+                return False
+        out = self.node.step(k, t, pose)
+        self._pending = None
+        self._last_k = k
+        self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k,
+                                           "z": out.publish})
+        cmd = {"kind": "cmd", "id": self.id, "k": k, "u": out.cmd, "diag": out.diag}
+        if k == 0:
+            self._first_cmd = cmd
+        self.bus.publish(self._cmd_topic, cmd)
+        c = self.counters
+        c["sent"] += 2
+        c["ticks"] += 1
+        return True

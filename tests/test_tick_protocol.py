@@ -1,0 +1,286 @@
+"""The tick protocol without Zenoh: the plant's and the robots' code of ``swarmrt up`` and
+``swarmrt sim`` (swarmrt.tick) on scripted in-memory buses.
+
+Each test runs the triangle's plant and robots on a bus that misbehaves in one way — delivers in
+a random order, twice, loses a message, a robot that stalls, dies or rejoins — and checks what
+the protocol promises: the same record as ``swarmrt sim`` (byte for byte), or a wait that names
+whom it waits for; never a quiet divergence.
+"""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import pytest
+
+from swarmrt.agent import make_agent
+from swarmrt.bus import MemoryBus
+from swarmrt.linkfault import FaultyLinks
+from swarmrt.messages import BadMessage, cmd, estimate, pose
+from swarmrt.node import RobotNode
+from swarmrt.plant import Plant
+from swarmrt.recorder import Recorder, diag_keys_by_robot
+from swarmrt.runtime.zbus import check
+from swarmrt.sim import run_sim
+from swarmrt.tick.plant import PlantTicker
+from swarmrt.tick.robot import RobotTicker
+from swarmrt.topology import load_topology
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIANGLE = ROOT / "topologies" / "triangle.toml"
+DURATION = "sim.duration=2"
+
+
+class ShuffleBus(MemoryBus):
+    """Delivers the queued messages in a seeded random order (each message once)."""
+
+    def __init__(self, seed: int):
+        super().__init__()
+        self.rng = random.Random(seed)
+
+    def run(self, until=None) -> int:
+        q, n = self.queue, 0
+        while q:
+            i = self.rng.randrange(len(q))
+            q.rotate(-i)
+            topic, msg, subs = q.popleft()
+            q.rotate(i)
+            for h in subs:
+                h(topic, msg)
+            n += 1
+        return n
+
+
+class TwiceBus(MemoryBus):
+    """Delivers every message twice (a duplicating network)."""
+
+    def publish(self, topic, msg) -> None:
+        super().publish(topic, msg)
+        super().publish(topic, msg)
+
+
+class LossyBus(MemoryBus):
+    """Loses the messages ``lose(topic, msg)`` picks."""
+
+    def __init__(self, lose):
+        super().__init__()
+        self.lose = lose
+
+    def publish(self, topic, msg) -> None:
+        if not self.lose(topic, msg):
+            super().publish(topic, msg)
+
+
+def _swarm(tmp: Path, bus: MemoryBus, overrides=(DURATION,), pose_filter=None):
+    """The triangle's plant and robots on ``bus`` (as run_sim wires them). ``pose_filter``:
+    robot → f(handler) → the handler that robot's poses go through instead (a stall, a death)."""
+    topo = load_topology(TRIANGLE, list(overrides))
+    links = FaultyLinks(topo)
+    nbrs = links.in_neighbours()
+    plant = Plant(topo)
+    rec = Recorder(tmp, topo, diag_keys_by_robot(topo))
+    ticker = PlantTicker(plant, rec, bus, topo.robot_ids, topo.sim.dt, topo.ticks)
+    ticker.subscribe()
+    tickers = {}
+    for r in topo.robots:
+        node = RobotNode(make_agent(r, topo), r.id, nbrs[r.id], links)
+        t = tickers[r.id] = RobotTicker(node, bus, "lockstep")
+        wrap = (pose_filter or {}).get(r.id)
+        if wrap is None:
+            t.subscribe()
+            continue
+        bus.subscribe(("pose", r.id), wrap(t.on_pose))
+        for j in node.in_neighbours:
+            bus.subscribe(("estimate", j), t.on_estimate)
+    return topo, ticker, tickers, rec
+
+
+@pytest.fixture(scope="module")
+def sim_csv(tmp_path_factory) -> bytes:
+    out = tmp_path_factory.mktemp("proto-sim")
+    run_sim(load_topology(TRIANGLE, [DURATION]), out)
+    return (out / "timeseries.csv").read_bytes()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_any_delivery_order_gives_the_sim_record(tmp_path, sim_csv, seed):
+    _topo, ticker, _, rec = _swarm(tmp_path, bus := ShuffleBus(seed))
+    ticker.begin(0)
+    bus.run()
+    rec.close()
+    assert ticker.finished
+    assert (tmp_path / "timeseries.csv").read_bytes() == sim_csv
+
+
+def test_every_message_twice_gives_the_sim_record_and_counts_the_copies(tmp_path, sim_csv):
+    topo, ticker, robots, rec = _swarm(tmp_path, bus := TwiceBus())
+    ticker.begin(0)
+    bus.run()
+    rec.close()
+    assert (tmp_path / "timeseries.csv").read_bytes() == sim_csv
+    assert ticker.counters["dropped_stale"] == topo.ticks + 1  # each command's copy
+    for rid, r in robots.items():
+        # every pose twice, and each in-neighbour's estimate (initial message included) twice
+        n_in = len(r.node.in_neighbours)
+        assert r.counters["dropped_stale"] == (topo.ticks + 1) * (1 + n_in), rid
+
+
+def test_a_lost_message_is_waited_for_by_name_never_skipped(tmp_path):
+    lost = {"done": False}
+
+    def lose(topic, msg):  # R1's estimate of tick 100, once
+        if topic == ("estimate", "R1") and msg["k"] == 100 and not lost["done"]:
+            lost["done"] = True
+            return True
+        return False
+
+    _topo, ticker, robots, rec = _swarm(tmp_path, bus := LossyBus(lose))
+    ticker.begin(0)
+    bus.run()
+    rec.close()
+    assert not ticker.finished
+    assert ticker.k == 101 and ticker.waiting_for() == ["R2"]  # R2 waits for R1's tick 100
+    assert robots["R2"].waiting_for() == ["R1"]
+    assert rec.rows == 101  # rows 0…100: nothing recorded past what the protocol could prove
+    assert ticker.stalled(5.0, now=ticker.began_at + 5.1)
+    assert not ticker.stalled(5.0, now=ticker.began_at + 4.9) and not ticker.stalled(0)
+
+
+def test_a_stalled_robot_is_waited_for_and_the_run_resumes_identical(tmp_path, sim_csv):
+    """R3 stops answering at tick 150 for a while (its poses pile up unhandled), then goes on."""
+    held: list = []
+    stall = {"over": False}
+    handlers = []
+
+    def freeze(real_on_pose):
+        handlers.append(real_on_pose)
+
+        def frozen(topic, msg):
+            if msg["k"] >= 150 and not stall["over"]:
+                held.append((topic, msg))
+            else:
+                real_on_pose(topic, msg)
+        return frozen
+
+    _topo, ticker, _robots, rec = _swarm(tmp_path, bus := MemoryBus(), pose_filter={"R3": freeze})
+    ticker.begin(0)
+    bus.run()
+    assert ticker.k == 150 and ticker.waiting_for() == ["R3"] and rec.rows == 150
+    stall["over"] = True
+    for topic, msg in held:
+        handlers[0](topic, msg)
+    bus.run()
+    rec.close()
+    assert ticker.finished
+    assert (tmp_path / "timeseries.csv").read_bytes() == sim_csv
+
+
+def test_a_robot_that_dies_is_driven_with_zero_and_a_rejoin_is_expected_again(tmp_path):
+    dead = {"R2": False, "new": None}
+
+    def mortal(on_pose):  # the first R2 until it dies, then the restarted one (once there is)
+        def route(topic, msg):
+            if not dead["R2"]:
+                on_pose(topic, msg)
+            elif dead["new"] is not None:
+                dead["new"].on_pose(topic, msg)
+        return route
+
+    topo, ticker, robots, rec = _swarm(tmp_path, bus := MemoryBus(), pose_filter={"R2": mortal})
+
+    ticker.begin(0)
+    bus.run(until=lambda: ticker.k >= 50)
+    dead["R2"] = True  # R2's process is gone from tick 50 on; the launcher says so
+    bus.run()
+    assert ticker.k in (50, 51) and ticker.waiting_for() == ["R2"]
+    ticker.robot_gone("R2")
+    robots["R3"].neighbour_gone("R2")
+    robots["R3"].try_step()  # (the host steps a robot after news of a neighbour)
+    bus.run(until=lambda: ticker.k >= 100)
+    assert "R2" not in ticker.expected and ticker.plant.cmds["R2"] == (0.0, 0.0)
+    lost_at = ticker.counters["lost_at_tick"]["R2"]
+    # a restarted R2 (a new process: a new ticker that rejoins from what it hears)
+    node = RobotNode(make_agent(topo.robot("R2"), topo), "R2", robots["R2"].node.in_neighbours,
+                     FaultyLinks(topo))
+    r2b = RobotTicker(node, bus, "lockstep", rejoin=True)
+    r2b.born -= 10  # it has listened long enough
+    dead["new"] = r2b
+    for j in node.in_neighbours:
+        bus.subscribe(("estimate", j), r2b.on_estimate)
+    bus.run()
+    rec.close()
+    assert ticker.finished and "R2" in ticker.expected
+    absent = ticker.counters["absent_ticks_by_robot"]["R2"]
+    assert lost_at in (50, 51, 52) and absent >= 1
+    assert robots["R3"].expected["R2"] is True  # heard again
+    # the restarted R2 answered every tick from its first pose on: the rows say so
+    assert r2b.counters["ticks"] == topo.ticks + 1 - lost_at - absent
+    header, *rows = (tmp_path / "timeseries.csv").read_text().splitlines()
+    v = header.split(",").index("R2.v")
+    blank = [i for i, row in enumerate(rows) if row.split(",")[v] == "nan"]
+    assert blank == list(range(lost_at, lost_at + absent))
+
+
+# -- the edge checks (what the Zenoh bus drops before the protocol sees it) ---------------------
+
+def test_wrong_ids_and_kinds_never_reach_the_protocol():
+    with pytest.raises(BadMessage):
+        check(("estimate", "R0"), estimate("R1", 0, (9.0,) * 5))  # R1's estimate on R0's key
+    with pytest.raises(BadMessage):
+        check(("pose", "R1"), pose("R3", 1, 0.01, (0.0, 0.0, 0.0)))
+    with pytest.raises(BadMessage):
+        check(("cmd", "R1"), estimate("R1", 0, (9.0,) * 5))  # a valid message of another kind
+    assert check(("cmd", "R1"), cmd("R1", 3, (1.0, 0.5), {}))["k"] == 3
+
+
+def test_robot_drops_forged_ticks():
+    """A duplicate tick, a tick from the future and a jump ahead never reach the node."""
+    topo = load_topology(TRIANGLE)
+    bus = MemoryBus()
+    node = RobotNode(make_agent(topo.robot("R1"), topo), "R1", ["R0"])
+    r1 = RobotTicker(node, bus, "lockstep")
+    r1.pose({"kind": "pose", "id": "R1", "k": 0, "t": 0.0, "pose": (20.0, 50.0, 5.0)})
+    r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": -1, "z": (1.0, 2.0, 3.0, 4.0, 5.0)})
+    assert node.missing(0) == [] and r1.counters["received"] == 2
+    for k in (-1, 2**40, 2):  # a second message of tick −1, one far ahead, one 2 ahead of pose 0
+        r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": k, "z": (9.0,) * 5})
+    assert r1.counters["dropped_stale"] == 3 and node.missing(1) == ["R0"]
+    r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": 0, "z": (1.0,) * 5})
+    assert node.missing(1) == []  # the genuine next tick is still accepted
+    for k in (0, 7):  # a duplicate pose, a jump ahead (lockstep)
+        r1.pose({"kind": "pose", "id": "R1", "k": k, "t": 0.0, "pose": (9.0, 9.0, 9.0)})
+    assert r1.counters["dropped_stale"] == 5
+    assert r1.try_step()  # pose 0 as first accepted, with R0's tick −1
+    sent = []
+    bus.tap = lambda t, m: sent.append((t, m))
+    assert not r1.try_step() and sent == []  # nothing pending: no second step
+
+
+def test_plant_keeps_the_first_command_of_a_tick(tmp_path):
+    """Every robot answers, then R1's answer is forged: the forgery is dropped, not applied."""
+    topo = load_topology(TRIANGLE, ["sim.duration=0.05"])
+    bus = MemoryBus()
+    rec = Recorder(tmp_path, topo, {rid: () for rid in topo.robot_ids})
+    ticker = PlantTicker(Plant(topo), rec, bus, topo.robot_ids, topo.sim.dt, topo.ticks)
+    ticker.subscribe()
+
+    def answer(topic, m) -> None:  # every robot answers its pose; then a forged R1
+        bus.publish(("cmd", m["id"]), {"kind": "cmd", "id": m["id"], "k": m["k"],
+                                       "u": (1.0, 0.5), "diag": {}})
+        if m["id"] == "R3":
+            bus.publish(("cmd", "R1"), {"kind": "cmd", "id": "R1", "k": m["k"],
+                                        "u": (99.0, -99.0), "diag": {}})
+
+    for rid in topo.robot_ids:
+        bus.subscribe(("pose", rid), answer)
+    ticker.begin(0)
+    bus.run()
+    rec.close()
+    assert ticker.finished and rec.rows == topo.ticks + 1
+    rows = (tmp_path / "timeseries.csv").read_text().splitlines()[1:]
+    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
+    v = header.index("R1.v")
+    assert all(row.split(",")[v] == "1.0" for row in rows)
+    # every forged duplicate counted, except the last tick's (the run ended first)
+    assert ticker.counters["dropped_stale"] == topo.ticks
