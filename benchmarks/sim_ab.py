@@ -5,8 +5,10 @@
 Each commit is checked out in a temporary git worktree; the rounds alternate (before, after,
 before, …) so that a change in the machine's load hits both alike; each round is a fresh
 process running ``swarmrt.sim.run_sim`` on the topology (imports and agent construction are
-not timed: the wall time is the simulator's own, ``summary.json["wall_time_s"]``). Prints the
-median real-time factor of each and their ratio, and checks that both wrote the same record.
+not timed: the wall time is the simulator's own, ``summary.json["wall_time_s"]``, and its CPU
+time is measured around it). Prints the median real-time factor and CPU time of each and their
+ratios (on a shared machine the CPU-time ratio is the steadier of the two), and checks that both
+wrote the same record.
 """
 
 from __future__ import annotations
@@ -31,9 +33,13 @@ import swarmrt
 swarmrt.__path__.append(tree)
 from swarmrt.sim import run_sim
 from swarmrt.topology import load_topology
-res = run_sim(load_topology(topo), out)
+import time
+topology = load_topology(topo)
+cpu = time.process_time()
+res = run_sim(topology, out)
+cpu = time.process_time() - cpu
 print(json.dumps({"wall": res.summary["wall_time_s"], "duration": res.summary["duration_s"],
-                  "file": swarmrt.__file__}))
+                  "cpu": cpu, "file": swarmrt.__file__}))
 """
 
 
@@ -54,6 +60,7 @@ def main() -> int:
             trees[name] = tree
         try:
             rtf: dict[str, list[float]] = {"before": [], "after": []}
+            cpu: dict[str, list[float]] = {"before": [], "after": []}
             for r in range(ns.rounds):
                 for name, tree in trees.items():
                     out = Path(tmp) / f"{name}-{r}"
@@ -63,6 +70,7 @@ def main() -> int:
                     m = json.loads(res.stdout.strip().splitlines()[-1])
                     assert m["file"].startswith(str(tree)), m["file"]
                     rtf[name].append(m["duration"] / m["wall"])
+                    cpu[name].append(m["cpu"])
             same = ((Path(tmp) / "before-0" / "timeseries.csv").read_bytes()
                     == (Path(tmp) / "after-0" / "timeseries.csv").read_bytes())
         finally:
@@ -70,10 +78,13 @@ def main() -> int:
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                                 str(tree)], check=False)
     med = {k: statistics.median(v) for k, v in rtf.items()}
+    mcpu = {k: statistics.median(v) for k, v in cpu.items()}
     for name in ("before", "after"):
         print(f"{name:6s} {getattr(ns, name):>12s}: real-time factor median {med[name]:.1f}× "
-              f"(rounds: {', '.join(f'{x:.1f}' for x in rtf[name])})")
-    print(f"after/before: {med['after'] / med['before']:.3f}; records identical: {same}")
+              f"(rounds: {', '.join(f'{x:.1f}' for x in rtf[name])}); CPU median "
+              f"{mcpu[name]:.3f} s")
+    print(f"after/before: real-time factor {med['after'] / med['before']:.3f}, CPU time "
+          f"{mcpu['after'] / mcpu['before']:.3f}; records identical: {same}")
     return 0
 
 

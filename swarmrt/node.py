@@ -135,6 +135,17 @@ class RobotNode:
         live_set = set(live)
         return [j for j in self.in_neighbours if j in live_set and arrived[j] < need]
 
+    def complete(self, k: int, live: Iterable[str]) -> bool:
+        """Has the message of tick k−1 arrived from every in-neighbour of ``live``? (The
+        question :meth:`missing` answers, without building the list: the simulator asks it for
+        every robot at every tick.)"""
+        need = k - 1
+        arrived = self._arrived
+        for j in live:  # noqa: SIM110 -- a plain loop: no generator frame on the hot path
+            if arrived[j] < need:
+                return False
+        return True
+
     def forget(self, src: str) -> None:
         """Drop everything held from ``src`` (it crashed, or its link went down or away); it is
         re-learnt when it speaks again. Messages still in flight count as dropped."""

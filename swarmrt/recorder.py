@@ -49,7 +49,8 @@ def columns(topology: Topology, diag_keys: Mapping[str, Sequence[str]]) -> list[
 
 
 def _fmt(x: float) -> str:
-    return repr(float(x)) if math.isfinite(x) else ("nan" if math.isnan(x) else repr(float(x)))
+    # repr of a float is its shortest round-trip form, and "nan", "inf", "-inf" as they are
+    return repr(x) if type(x) is float else repr(float(x))
 
 
 class Recorder:

@@ -49,6 +49,7 @@ class RobotTicker:
         # a restarted robot waits only for in-neighbours it has heard since it joined: one that
         # died before it subscribed (no word of its exit will come) would block it for good
         self.expected: dict[str, bool] = dict.fromkeys(node.in_neighbours, not rejoin)
+        self._live: list[str] | None = None  # the expected in-neighbours (None: to be listed)
         self.counters: dict[str, Any] = {
             "sent": 0, "received": 0, "dropped_stale": 0, "ticks": 0, "answered_again": 0,
         }
@@ -105,13 +106,16 @@ class RobotTicker:
         self._heard[src] = m["z"]
         if self.node.receive(src, k, m["z"]):
             self._est_k[src] = k
-            self.expected[src] = True
+            if not self.expected[src]:
+                self.expected[src] = True
+                self._live = None
 
     def neighbour_gone(self, src: str) -> None:
         """The host's word that ``src``'s process is gone: stop waiting for it, forget it."""
         if src not in self.expected:
             return
         self.expected[src] = False
+        self._live = None
         self.node.forget(src)
         self._est_k.pop(src, None)  # a restarted process may repeat the ticks it joins at
 
@@ -146,8 +150,10 @@ class RobotTicker:
             self.counters["sent"] += 1
         # a late joiner cannot wait for messages of k−1: they were sent before it subscribed
         if self.lockstep and not (first and k > 0):
-            expected = self.expected
-            if self.node.missing(k, [j for j in expected if expected[j]]):
+            live = self._live
+            if live is None:
+                live = self._live = [j for j, e in self.expected.items() if e]
+            if not self.node.complete(k, live):
                 return False
         out = self.node.step(k, t, pose)
         self._pending = None
