@@ -33,7 +33,9 @@ DURATION = "sim.duration=2"
 
 
 class ShuffleBus(MemoryBus):
-    """Delivers the queued messages in a seeded random order (each message once)."""
+    """Interleaves the sources at random (seeded): each delivery takes the oldest message of a
+    randomly chosen topic among those queued. What one publisher sends on one key stays in
+    order, as Zenoh guarantees on a reliable link; everything else may come in any order."""
 
     def __init__(self, seed: int):
         super().__init__()
@@ -42,9 +44,10 @@ class ShuffleBus(MemoryBus):
     def run(self, until=None) -> int:
         q, n = self.queue, 0
         while q:
-            i = self.rng.randrange(len(q))
+            topic = q[self.rng.randrange(len(q))][0]
+            i = next(i for i, item in enumerate(q) if item[0] == topic)
             q.rotate(-i)
-            topic, msg, subs = q.popleft()
+            _, msg, subs = q.popleft()
             q.rotate(i)
             for h in subs:
                 h(topic, msg)
@@ -119,14 +122,14 @@ def test_every_message_twice_gives_the_sim_record_and_counts_the_copies(tmp_path
     bus.run()
     rec.close()
     assert (tmp_path / "timeseries.csv").read_bytes() == sim_csv
-    assert ticker.counters["dropped_stale"] == topo.ticks + 1  # each command's copy
+    assert ticker.counters["dropped_stale"] == (topo.ticks + 1) * len(topo.robot_ids)  # copies
     for rid, r in robots.items():
-        # every pose twice, and each in-neighbour's estimate (initial message included) twice
+        # a copy of every pose (ticks 0…N) and of each in-neighbour's estimate (ticks −1…N)
         n_in = len(r.node.in_neighbours)
-        assert r.counters["dropped_stale"] == (topo.ticks + 1) * (1 + n_in), rid
+        assert r.counters["dropped_stale"] == (topo.ticks + 1) + n_in * (topo.ticks + 2), rid
 
 
-def test_a_lost_message_is_waited_for_by_name_never_skipped(tmp_path):
+def test_a_lost_estimate_is_a_counted_gap_never_a_quiet_difference(tmp_path, sim_csv):
     lost = {"done": False}
 
     def lose(topic, msg):  # R1's estimate of tick 100, once
@@ -139,10 +142,24 @@ def test_a_lost_message_is_waited_for_by_name_never_skipped(tmp_path):
     ticker.begin(0)
     bus.run()
     rec.close()
+    assert ticker.finished
+    # R2 stepped at 101 once R1's tick 101 showed that 100 would never come: counted
+    assert robots["R2"].counters["gaps"] == 1
+    assert sum(r.counters["gaps"] for r in robots.values()) == 1
+    assert (tmp_path / "timeseries.csv").read_bytes() != sim_csv  # why it must be loud
+
+
+def test_a_lost_pose_or_command_is_waited_for_by_name(tmp_path):
+    def lose(topic, msg):  # R3's command of tick 100
+        return topic == ("cmd", "R3") and msg["k"] == 100
+
+    _topo, ticker, _robots, rec = _swarm(tmp_path, bus := LossyBus(lose))
+    ticker.begin(0)
+    bus.run()
+    rec.close()
     assert not ticker.finished
-    assert ticker.k == 101 and ticker.waiting_for() == ["R2"]  # R2 waits for R1's tick 100
-    assert robots["R2"].waiting_for() == ["R1"]
-    assert rec.rows == 101  # rows 0…100: nothing recorded past what the protocol could prove
+    assert ticker.k == 100 and ticker.waiting_for() == ["R3"]
+    assert rec.rows == 100  # rows 0…99: nothing recorded past what the protocol could prove
     assert ticker.stalled(5.0, now=ticker.began_at + 5.1)
     assert not ticker.stalled(5.0, now=ticker.began_at + 4.9) and not ticker.stalled(0)
 
@@ -282,5 +299,5 @@ def test_plant_keeps_the_first_command_of_a_tick(tmp_path):
     header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
     v = header.index("R1.v")
     assert all(row.split(",")[v] == "1.0" for row in rows)
-    # every forged duplicate counted, except the last tick's (the run ended first)
-    assert ticker.counters["dropped_stale"] == topo.ticks
+    # every forged duplicate counted, the last tick's too (it comes after the end)
+    assert ticker.counters["dropped_stale"] == topo.ticks + 1

@@ -323,6 +323,14 @@ class SupervisorProcess:
             "degraded": bool(self.lost),
             "lost": self._lost_report(plant),
         }
+        if self.clock == "lockstep":
+            # estimates that never arrived (swarmrt.tick.robot): the record is not sim's
+            gaps = sum(int(c.get("gaps") or 0) for (proc, _), c in self.stats_by_pid.items()
+                       if proc in self.topology.robot_ids)
+            extra["lockstep_gaps"] = gaps
+            if gaps and not reason:
+                reason = (f"lockstep: {gaps} estimate message(s) never arrived (lost in "
+                          "transit): this record is not the simulator's")
         if reason:
             extra["error"] = reason
         if self.clock == "realtime":

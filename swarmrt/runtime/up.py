@@ -655,6 +655,8 @@ def run_up(
     pids = {n: c.proc.pid for n, c in launcher.children.items()}
     if summary is None and error is None:
         error = f"the run ended without a summary; see {Path(run_dir) / 'logs'}"
+    if summary is not None and error is None and summary.get("error"):
+        error = str(summary["error"])  # the supervisor's word: a stall, lost messages
     if error is not None and error != "interrupted":
         summary = _record_error(Path(run_dir), summary, error)
     return UpResult(run_dir=Path(run_dir), run_id=launcher.run_id, summary=summary, pids=pids,

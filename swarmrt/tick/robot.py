@@ -22,7 +22,9 @@ tick ahead of the newest pose this robot has seen (a neighbour can be at most on
 the plant does not publish pose k+1 before this robot's command of k) and, in lockstep, a pose
 other than the next tick. What these rules cannot catch is a forger that sends the right id and
 the right tick before the genuine sender: only authenticated sessions (TLS, access control) can.
-Malformed messages never get here: the bus drops them (``dropped_bad``).
+Malformed messages never get here: the bus drops them (``dropped_bad``). In lockstep, ticks
+missing from a neighbour's sequence (a later tick arrived first: the earlier one was lost in
+transit) are counted ``gaps``: such a run is not the simulator's, and the summary says so.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class RobotTicker:
         self._live: list[str] | None = None  # the expected in-neighbours (None: to be listed)
         self.counters: dict[str, Any] = {
             "sent": 0, "received": 0, "dropped_stale": 0, "ticks": 0, "answered_again": 0,
+            "gaps": 0,
         }
         self._pose_topic = pose_topic(self.id)
         self._est_topic = estimate_topic(self.id)
@@ -103,6 +106,11 @@ class RobotTicker:
             self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
             return
         self.counters["received"] += 1
+        if self.lockstep and last is not None and k > last + 1:
+            # ticks last+1 … k−1 of this neighbour never came: lost in transit (one publisher's
+            # messages arrive in order on a reliable link). The step does not wait for ever for
+            # them, but the run is no longer the simulator's, and says so (summary: gaps)
+            self.counters["gaps"] += k - last - 1
         self._heard[src] = m["z"]
         if self.node.receive(src, k, m["z"]):
             self._est_k[src] = k
