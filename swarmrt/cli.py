@@ -276,6 +276,81 @@ JobsOpt = Annotated[
 ]
 
 
+@app.command(name="ros2-mirror")
+def ros2_mirror_cmd(
+    run_id: Annotated[str, typer.Option(help="Run id of the swarm to mirror")],
+    connect: Annotated[list[str] | None, typer.Option(
+        help="Zenoh endpoint (repeatable); default tcp/127.0.0.1:7447")] = None,
+    topology: Annotated[Path | None, typer.Option(
+        help="Scenario file; default: ask the swarm (swarmrt/<run>/topology)")] = None,
+    set_: SetOpt = None,
+    domain: Annotated[int, typer.Option(help="ROS_DOMAIN_ID of the ROS 2 side")] = 0,
+    distro: Annotated[str, typer.Option(
+        help="jazzy (keys carry RIHS01 type hashes) or humble (TypeHashNotSupported)")] = "jazzy",
+    key_style: Annotated[str, typer.Option(
+        help="rmw_zenoh (domain/topic/type/hash, attachments, graph tokens) or ros2dds "
+             "(zenoh-bridge-ros2dds: bare topic keys)")] = "rmw_zenoh",
+    cmd_type: Annotated[str, typer.Option(
+        help="/<id>/cmd_vel as TwistStamped (Jazzy's diff-drive controller, Nav2) or Twist")
+    ] = "TwistStamped",
+    robot_topics: Annotated[bool, typer.Option(
+        help="Publish /<id>/odom and /<id>/cmd_vel (off when real robots own them: --plant ros2)",
+    )] = True,
+    zmode: Annotated[str, typer.Option(help="Zenoh mode of this session: client, peer")] = "client",
+    zenoh_config: Annotated[Path | None, typer.Option(
+        help="Zenoh JSON5 config file used as the base")] = None,
+    secure: Annotated[Path | None, typer.Option(
+        help="Closed swarm: the folder of `swarmrt certs` (this process: `ros2`)")] = None,
+) -> None:
+    """Mirror a running swarm as ROS 2 topics over Zenoh (rmw_zenoh conventions), read-only."""
+    import threading
+
+    import zenoh
+
+    from swarmrt.keys import check_run_id
+    from swarmrt.monitor import fetch_topology
+    from swarmrt.ros2.mirror import MirrorOptions, run_mirror
+    from swarmrt.runtime.proc import install_stop_handlers, watch_parent
+    from swarmrt.runtime.zconfig import ZenohOptions, open_session
+
+    opts = MirrorOptions(domain=domain, distro=distro, key_style=key_style, cmd_type=cmd_type,
+                         robot_topics=robot_topics)
+    try:
+        check_run_id(run_id)
+        opts.check()
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    if zmode not in ("client", "peer"):
+        raise fail(f"--zmode {zmode!r}: use client or peer")
+    if zenoh_config is not None and not zenoh_config.is_file():
+        raise fail(f"--zenoh-config {zenoh_config}: file not found")
+    topo = load_or_exit(topology, set_) if topology is not None else None
+    zopts = ZenohOptions(mode=zmode, connect=tuple(connect or ("tcp/127.0.0.1:7447",)),  # type: ignore[arg-type]
+                         config_file=zenoh_config, secure_dir=secure,
+                         identity="ros2" if secure is not None else None)
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    watch_parent(stop)
+    try:
+        session = open_session(zopts)
+    except (zenoh.ZError, OSError, ValueError) as exc:
+        raise fail(f"cannot open a Zenoh session ({', '.join(zopts.connect)}): {exc}",
+                   code=1) from None
+    try:
+        topo = topo or fetch_topology(session, run_id)
+        counters = run_mirror(session, run_id, topo, opts, stop,
+                              report=lambda s: console.print(s, highlight=False))
+    except LookupError as exc:
+        raise fail(str(exc), code=1) from None
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    finally:
+        session.close()
+    console.print(f"ros2-mirror {run_id}: {counters['published']} messages published, "
+                  f"{counters['dropped_bad']} bad, {counters['tf_incomplete']} incomplete /tf, "
+                  f"{counters['odom_twist_inferred']} odometry twists inferred", highlight=False)
+
+
 @app.command()
 def up(
     topology: TopologyArg,
@@ -309,6 +384,14 @@ def up(
         help="Watch the swarm in Rerun: save (RUN/monitor.rrd), spawn, web, connect=URL")] = None,
     monitor_every: Annotated[int, typer.Option(help="Monitor: log every n-th tick")] = 1,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+    ros2: Annotated[str | None, typer.Option(
+        help="mirror: the swarm as ROS 2 topics (`swarmrt ros2-mirror` as a child)")] = None,
+    ros2_domain: Annotated[int, typer.Option(help="ROS 2 side: ROS_DOMAIN_ID")] = 0,
+    ros2_distro: Annotated[str, typer.Option(help="ROS 2 side: jazzy or humble")] = "jazzy",
+    ros2_key_style: Annotated[str, typer.Option(
+        help="ROS 2 side: rmw_zenoh or ros2dds keys")] = "rmw_zenoh",
+    ros2_cmd_type: Annotated[str, typer.Option(
+        help="ROS 2 side: /<id>/cmd_vel as TwistStamped or Twist")] = "TwistStamped",
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
@@ -344,8 +427,11 @@ def up(
                        "(for several machines, start the roles one by one, see the README)")
         if monitor is not None:
             raise fail("--monitor does not speak TLS yet: run a closed swarm without it")
+    ros2_args = _ros2_args(ros2, ros2_domain, ros2_distro, ros2_key_style, ros2_cmd_type)
     run_dir = out or default_run_dir(topo)
     opts = UpOptions(
+        ros2=ros2,
+        ros2_args=ros2_args,
         secure_dir=secure,
         clock=clock,
         run_id=run_id,
@@ -382,6 +468,24 @@ def up(
     console.print(f"run folder: {result.run_dir} (run id {result.run_id})", highlight=False)
     if result.error:
         raise fail(result.error, code=1)
+
+
+def _ros2_args(ros2: str | None, domain: int, distro: str, key_style: str,
+               cmd_type: str) -> tuple[str, ...]:
+    """The options of `swarmrt ros2-mirror` for `up --ros2 mirror` (one-line errors)."""
+    if ros2 is None:
+        return ()
+    if ros2 != "mirror":
+        raise fail(f"--ros2 {ros2!r}: use mirror")
+    from swarmrt.ros2.mirror import MirrorOptions
+
+    try:
+        MirrorOptions(domain=domain, distro=distro, key_style=key_style,
+                      cmd_type=cmd_type).check()
+    except ValueError as exc:
+        raise fail(str(exc).replace("--", "--ros2-", 1)) from None
+    return ("--domain", str(domain), "--distro", distro, "--key-style", key_style,
+            "--cmd-type", cmd_type)
 
 
 def _check_secure_dir(secure: Path, topo: Topology) -> Path:

@@ -60,6 +60,9 @@ class UpOptions:
     # robots, plant and supervisor as Zenoh peers: they find each other through the run's router
     # (gossip) and then exchange samples directly, one hop instead of two
     peers: bool = False
+    # "mirror": `swarmrt ros2-mirror` as a child (README "ROS 2"), with ros2_args (--domain …)
+    ros2: str | None = None
+    ros2_args: tuple[str, ...] = ()
 
 
 @dataclass
@@ -195,6 +198,8 @@ class Launcher:
             self._spawn_spare(rid)
         if self.opts.monitor:
             self._start_monitor(monitor)
+        if self.opts.ros2 == "mirror":
+            self._start_ros2_mirror(monitor)
         # this process's session listens before the plant can tick: a crash order at t = 0.1 s
         # must not go out before anyone carries it out
         self._bus = self._bus_session(z, self._clock_t)
@@ -224,6 +229,19 @@ class Launcher:
         child = self._spawn("monitor", "monitor", "swarmrt.cli", args)
         # importing Rerun takes seconds on a busy machine: wait longer than for the router
         self._wait_for_any(child, ("recording:", "logging to", "web viewer:"), MONITOR_READY_S)
+
+    def _start_ros2_mirror(self, z: ZenohOptions) -> None:
+        """``swarmrt ros2-mirror`` as a child, subscribed before the plant ticks (read-only)."""
+        from swarmrt.ros2.mirror import READY_LINE
+
+        args = ["ros2-mirror", "--run-id", self.run_id, "--topology", str(self.topology_path),
+                *self.opts.ros2_args, *(a for e in z.connect for a in ("--connect", e))]
+        if self.opts.secure_dir is not None:
+            args += ["--secure", str(self.opts.secure_dir)]
+        for ov in self.opts.overrides:
+            args += ["--set", ov]
+        child = self._spawn("ros2-mirror", "ros2", "swarmrt.cli", args)
+        self._wait_for_any(child, (READY_LINE,), MONITOR_READY_S)
 
     def _wait_for_any(self, child: Child, lines: tuple[str, ...], timeout: float) -> None:
         deadline = time.monotonic() + timeout
@@ -428,7 +446,7 @@ class Launcher:
                 with contextlib.suppress(OSError):
                     c.proc.stdin.close()  # an unused spare ends on end of input
         order = [n for n, c in self.children.items() if c.role in ("robot", "spare")]
-        order += ["plant", "supervisor", "monitor"]
+        order += ["plant", "supervisor", "monitor", "ros2-mirror"]
         self._signal(order, signal.SIGTERM)
         deadline = time.monotonic() + 1.5
         for n in order:

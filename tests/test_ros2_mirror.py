@@ -1,0 +1,275 @@
+"""ROS 2 over Zenoh, the mirror (issue 21): keys, tokens and attachments as rmw_zenoh's
+docs/design.md states them, and `swarmrt up --ros2 mirror` seen by a plain zenoh-python
+subscriber, decoded by rosbags and, independently, by pycdr2."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+from swarmrt.ros2 import messages as m
+from swarmrt.ros2 import wire
+from swarmrt.ros2.mirror import MirrorOptions, all_topics, base_frame
+from swarmrt.runtime.zconfig import ZenohOptions, open_session
+from swarmrt.sim import run_sim
+from swarmrt.topology import load_topology
+from tests import ros2_idl
+from tests.proctools import descendants, kill_all, run_processes, wait_gone
+from tests.test_hostile import router  # noqa: F401  (the fixture: a router of the test's own)
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIANGLE = ROOT / "topologies" / "triangle.toml"
+# ros2/rmw_zenoh docs/design.md (the examples of demo_nodes_cpp)
+DESIGN_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+DESIGN_CHATTER = f"0/chatter/std_msgs::msg::dds_::String_/{DESIGN_HASH}"
+DESIGN_ROBOT1 = f"0/robot1/chatter/std_msgs::msg::dds_::String_/{DESIGN_HASH}"
+DESIGN_LISTENER = "@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/0/NN/%/%/listener"
+DESIGN_TALKER_PUB = ("@ros2_lv/2/8b20917502ee955ac4476e0266340d5c/0/10/MP/%/%/talker/%chatter/"
+                     f"std_msgs::msg::dds_::String_/{DESIGN_HASH}/::,7:,:,:,,")
+DESIGN_LISTENER_SUB = ("@ros2_lv/2/aac3178e146ba6f1fc6e6a4085e77f21/0/10/MS/%/%/listener/%chatter/"
+                       f"std_msgs::msg::dds_::String_/{DESIGN_HASH}/::,10:,:,:,,")
+
+
+def bits(x: float) -> bytes:
+    return struct.pack("<d", x)
+
+
+# -- keys, tokens, attachments (no processes) ------------------------------------------------------
+
+
+def test_design_document_examples():
+    store = m.typestore("jazzy")
+    assert wire.topic_key(store, "chatter", m.STRING) == DESIGN_CHATTER
+    assert wire.topic_key(store, "/robot1/chatter", m.STRING) == DESIGN_ROBOT1
+    assert wire.node_token(2, "aac3178e146ba6f1fc6e6a4085e77f21", 0, "listener") == DESIGN_LISTENER
+    assert wire.entity_token("MP", 2, "8b20917502ee955ac4476e0266340d5c", 0, 10, "talker",
+                             "/chatter", m.dds_type_name(m.STRING),
+                             m.type_hash(store, m.STRING), "::,7:,:,:,,") == DESIGN_TALKER_PUB
+    assert wire.entity_token("MS", 2, "aac3178e146ba6f1fc6e6a4085e77f21", 0, 10, "listener",
+                             "chatter", m.dds_type_name(m.STRING),
+                             m.type_hash(store, m.STRING)) == DESIGN_LISTENER_SUB
+
+
+@pytest.mark.parametrize("typename", [m.ODOMETRY, m.TWIST_STAMPED, m.TWIST, m.TF_MESSAGE,
+                                      m.CLOCK])
+def test_keys_jazzy_humble_ros2dds(typename):
+    jazzy, humble = m.typestore("jazzy"), m.typestore("humble")
+    dds = m.dds_type_name(typename)
+    rihs = jazzy.hash_rihs01(typename)  # rosbags' own RIHS01 function
+    assert wire.topic_key(jazzy, "/R1/x", typename) == f"0/R1/x/{dds}/{rihs}"
+    assert wire.topic_key(jazzy, "/R1/x", typename, domain=42) == f"42/R1/x/{dds}/{rihs}"
+    assert (wire.topic_key(humble, "/R1/x", typename, distro="humble")
+            == f"0/R1/x/{dds}/TypeHashNotSupported")
+    assert wire.topic_key(jazzy, "/R1/x", typename, style="ros2dds") == "R1/x"
+    assert (wire.topic_key(humble, "/R1/x", typename, distro="humble", domain=3, style="ros2dds")
+            == "R1/x")
+
+
+def test_cmd_vel_key_names_its_type():
+    store = m.typestore()
+    assert wire.topic_key(store, "/R1/cmd_vel", m.TWIST_STAMPED) == (
+        "0/R1/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/"
+        + store.hash_rihs01("geometry_msgs/msg/TwistStamped"))
+
+
+def test_bad_names_and_options_are_one_line_errors():
+    store = m.typestore()
+    with pytest.raises(ValueError, match="not a valid ROS 2 name token"):
+        wire.topic_key(store, "/R-1/odom", m.ODOMETRY)
+    with pytest.raises(ValueError, match="key style 'dds'"):
+        wire.topic_key(store, "/R1/odom", m.ODOMETRY, style="dds")  # type: ignore[arg-type]
+    for bad, msg in ((MirrorOptions(cmd_type="Pose"), "--cmd-type 'Pose'"),
+                     (MirrorOptions(domain=300), "--domain 300"),
+                     (MirrorOptions(key_style="x"), "--key-style 'x'"),
+                     (MirrorOptions(distro="rolling"), "distro 'rolling'")):
+        with pytest.raises(ValueError, match=msg):
+            bad.check()
+
+
+def test_attachment_layout():
+    gid = bytes(range(16))
+    att = wire.attachment(7, 1_700_000_000_123_456_789, gid)
+    assert len(att) == wire.ATTACHMENT_LEN == 33
+    assert att[:8] == (7).to_bytes(8, "little")
+    assert att[8:16] == (1_700_000_000_123_456_789).to_bytes(8, "little")
+    assert att[16] == 16 and att[17:] == gid
+    assert wire.parse_attachment(att) == (7, 1_700_000_000_123_456_789, gid)
+    with pytest.raises(ValueError):
+        wire.parse_attachment(att[:-1])
+    assert len(wire.gid_of(DESIGN_TALKER_PUB)) == 16
+    assert wire.gid_of(DESIGN_TALKER_PUB) != wire.gid_of(DESIGN_LISTENER_SUB)
+
+
+# -- swarmrt up --ros2 mirror ----------------------------------------------------------------------
+
+
+class Tap:
+    """A plain zenoh-python subscriber on every key of domain 0 and every graph token."""
+
+    def __init__(self, session):
+        self.lock = threading.Lock()
+        self.samples: dict[str, list[tuple[bytes, bytes | None]]] = defaultdict(list)
+        self.tokens: dict[str, list[str]] = defaultdict(list)  # key → ["PUT", "DELETE", …]
+        self.subs = [session.declare_subscriber("0/**", self._on_sample),
+                     session.liveliness().declare_subscriber("@ros2_lv/0/**", self._on_token,
+                                                             history=True)]
+
+    def _on_sample(self, sample) -> None:
+        att = sample.attachment
+        with self.lock:
+            self.samples[str(sample.key_expr)].append(
+                (sample.payload.to_bytes(), None if att is None else att.to_bytes()))
+
+    def _on_token(self, sample) -> None:
+        with self.lock:
+            self.tokens[str(sample.key_expr)].append(str(sample.kind).rsplit(".", 1)[-1])
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+
+
+def _rows(path: Path) -> list[dict[str, float]]:
+    with path.open() as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def _check_time(stamp, ns: int) -> None:
+    assert (stamp.sec, stamp.nanosec) == divmod(ns, 10**9)
+
+
+def _check_pose(position, orientation, x: float, y: float, th: float) -> None:
+    assert [bits(position.x), bits(position.y)] == [bits(x), bits(y)]
+    assert [bits(orientation.z), bits(orientation.w)] == [bits(math.sin(th / 2)),
+                                                          bits(math.cos(th / 2))]
+
+
+@pytest.mark.processes
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_up_ros2_mirror_lockstep(tmp_path, router):  # noqa: F811
+    duration = 2.0
+    topo = load_topology(TRIANGLE, [f"sim.duration={duration}"])
+    run_id = f"t-ros2-{os.getpid()}"
+    run_dir = tmp_path / "up"
+    store = m.typestore("jazzy")
+    opts = MirrorOptions()
+    session = open_session(ZenohOptions(connect=(router,)))
+    tap = Tap(session)
+    time.sleep(0.5)  # the tap's subscriptions reach the router before the run starts
+    up = subprocess.Popen(
+        [sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE), "--out", str(run_dir),
+         "--run-id", run_id, "--duration", str(duration), "--connect", router, "--no-progress",
+         "--ros2", "mirror"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    children: list[int] = []
+    during: set[str] = set()
+    try:
+        deadline = time.monotonic() + 300
+        while up.poll() is None and time.monotonic() < deadline:
+            children = sorted({*children, *(p.pid for p in descendants(up.pid))})
+            with tap.lock:
+                if tap.samples:  # the run is under way: the graph as a late joiner sees it
+                    break
+            time.sleep(0.05)
+        during = {str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**",
+                                                                        timeout=5.0) if r.ok}
+        out, err = up.communicate(timeout=300)
+        time.sleep(1.5)  # token deletions travel
+        after = [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**",
+                                                                       timeout=2.0) if r.ok]
+        tap.close()
+    finally:
+        session.close()
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGKILL)
+            up.wait(timeout=10)
+        kill_all([p.pid for p in run_processes(run_id)])
+    assert up.returncode == 0, (out, err)
+    assert wait_gone(children, 5.0) == []
+    assert not run_processes(run_id)
+
+    # the graph: one node and one publisher token per topic, present during the run, gone after
+    topics = all_topics(topo, opts)
+    node_tokens = [t for t in tap.tokens if "/NN/" in t]
+    assert len(node_tokens) == 1, node_tokens
+    zid = node_tokens[0].split("/")[2]
+    assert node_tokens[0] == wire.node_token(0, zid, 0, "swarmrt_mirror")
+    expected_tokens = {node_tokens[0]} | {
+        wire.entity_token("MP", 0, zid, 0, i, "swarmrt_mirror", topic, m.dds_type_name(tn),
+                          m.type_hash(store, tn))
+        for i, (topic, tn) in enumerate(topics, start=1)}
+    assert set(tap.tokens) == expected_tokens
+    assert during == expected_tokens
+    assert after == []
+    assert all(ev == ["PUT", "DELETE"] for ev in tap.tokens.values()), dict(tap.tokens)
+
+    # the samples: exactly ticks + 1 per topic, on the topic's key
+    n = topo.ticks + 1
+    keyed = {wire.topic_key(store, topic, tn): (topic, tn) for topic, tn in topics}
+    assert set(tap.samples) == set(keyed)
+    gids = set()
+    for key, got in tap.samples.items():
+        assert len(got) == n, (key, len(got))
+        atts = [wire.parse_attachment(a) for _, a in got]  # every one 33 bytes
+        assert [s for s, _, _ in atts] == list(range(1, n + 1)), key
+        assert len({g for _, _, g in atts}) == 1, key
+        gids.add(atts[0][2])
+    assert len(gids) == len(keyed)  # one GID per publisher
+
+    # each sample decodes (rosbags and pycdr2) to row k of timeseries.csv, bit for bit
+    rows = _rows(run_dir / "timeseries.csv")
+    assert len(rows) == n
+    dt_ns = round(topo.sim.dt * 1e9)
+    for key, got in tap.samples.items():
+        topic, tn = keyed[key]
+        for k, (data, _) in enumerate(got):
+            ours, theirs = m.decode(store, data, tn), ros2_idl.decode(tn, data)
+            assert theirs.serialize() == data
+            row = rows[k]
+            for msg in (ours, theirs):
+                if topic == "/clock":
+                    _check_time(msg.clock, k * dt_ns)
+                    continue
+                if topic == "/tf":
+                    assert [t.child_frame_id for t in msg.transforms] == [
+                        base_frame(r) for r in topo.robot_ids]
+                    for rid, t in zip(topo.robot_ids, msg.transforms, strict=True):
+                        _check_time(t.header.stamp, k * dt_ns)
+                        assert t.header.frame_id == "world"
+                        _check_pose(t.transform.translation, t.transform.rotation,
+                                    row[f"{rid}.x"], row[f"{rid}.y"], row[f"{rid}.theta"])
+                    continue
+                rid, leaf = topic.strip("/").split("/")
+                _check_time(msg.header.stamp, k * dt_ns)
+                if leaf == "cmd_vel":
+                    assert msg.header.frame_id == base_frame(rid)
+                    assert bits(msg.twist.linear.x) == bits(row[f"{rid}.v"])
+                    assert bits(msg.twist.angular.z) == bits(row[f"{rid}.omega"])
+                    continue
+                prefix = f"{rid}." if leaf == "odom" else f"{rid}.est_"
+                names = ("x", "y", "theta", "v", "omega")
+                x, y, th, v, w = (row[prefix + f] for f in names)
+                assert msg.header.frame_id == "world"
+                assert msg.child_frame_id == (base_frame(rid) if leaf == "odom"
+                                              else f"{rid}/leader_estimate")
+                _check_pose(msg.pose.pose.position, msg.pose.pose.orientation, x, y, th)
+                assert bits(msg.twist.twist.linear.x) == bits(v)
+                assert bits(msg.twist.twist.angular.z) == bits(w)
+    print(f"\nros2 mirror: {len(keyed)} topics × {n} samples, {len(expected_tokens)} tokens")
+
+    # the run is the simulator's, byte for byte: the mirror fed nothing back
+    run_sim(topo, tmp_path / "sim")
+    assert (run_dir / "timeseries.csv").read_bytes() == (
+        tmp_path / "sim" / "timeseries.csv").read_bytes()
