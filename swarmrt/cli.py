@@ -392,6 +392,21 @@ def up(
         help="ROS 2 side: rmw_zenoh or ros2dds keys")] = "rmw_zenoh",
     ros2_cmd_type: Annotated[str, typer.Option(
         help="ROS 2 side: /<id>/cmd_vel as TwistStamped or Twist")] = "TwistStamped",
+    plant: Annotated[str, typer.Option(
+        help="sim (the kinematic plant) or ros2: ROS 2 robots driven through /<id>/cmd_vel, "
+             "observed through /<id>/odom (real time only)")] = "sim",
+    ros2_pose_topic: Annotated[str, typer.Option(
+        help="--plant ros2: the pose topic, {id} = robot id")] = "/{id}/odom",
+    ros2_pose_type: Annotated[str, typer.Option(
+        help="--plant ros2: Odometry or PoseStamped (motion capture)")] = "Odometry",
+    ros2_frame_offset: Annotated[list[str] | None, typer.Option(
+        help="--plant ros2: ID=x,y,theta, the robot's odometry frame in the world (repeatable)",
+    )] = None,
+    ros2_anchor: Annotated[str, typer.Option(
+        help="--plant ros2: start = place each odometry frame so that the first odometry is "
+             "the robot's scenario pose; none = odometry is in the world frame")] = "none",
+    ros2_watchdog: Annotated[float, typer.Option(
+        help="--plant ros2: odometry older than this [s] → cmd_vel (0, 0)")] = 0.5,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
@@ -428,10 +443,17 @@ def up(
         if monitor is not None:
             raise fail("--monitor does not speak TLS yet: run a closed swarm without it")
     ros2_args = _ros2_args(ros2, ros2_domain, ros2_distro, ros2_key_style, ros2_cmd_type)
+    plant_args = _ros2_plant_args(plant, clock, secure, topo, ros2_domain, ros2_distro,
+                                  ros2_key_style, ros2_cmd_type, ros2_pose_topic, ros2_pose_type,
+                                  ros2_frame_offset or [], ros2_anchor, ros2_watchdog)
+    if plant == "ros2" and ros2 is not None:
+        ros2_args += ("--no-robot-topics",)  # the robots and the plant own odom and cmd_vel
     run_dir = out or default_run_dir(topo)
     opts = UpOptions(
         ros2=ros2,
         ros2_args=ros2_args,
+        plant=plant,
+        plant_args=plant_args,
         secure_dir=secure,
         clock=clock,
         run_id=run_id,
@@ -486,6 +508,47 @@ def _ros2_args(ros2: str | None, domain: int, distro: str, key_style: str,
         raise fail(str(exc).replace("--", "--ros2-", 1)) from None
     return ("--domain", str(domain), "--distro", distro, "--key-style", key_style,
             "--cmd-type", cmd_type)
+
+
+def _ros2_plant_args(plant: str, clock: str, secure: Path | None, topo: Topology, domain: int,
+                     distro: str, key_style: str, cmd_type: str, pose_topic: str, pose_type: str,
+                     offsets: list[str], anchor: str, watchdog: float) -> tuple[str, ...]:
+    """The options of the ROS 2 plant for `up --plant ros2` (one-line errors)."""
+    if plant == "sim":
+        return ()
+    if plant != "ros2":
+        raise fail(f"--plant {plant!r}: use sim or ros2")
+    if clock != "realtime":
+        raise fail("--plant ros2 drives robots in real time: add --clock realtime")
+    if secure is not None:
+        raise fail("--plant ros2 with --secure: the access control has no rule for the "
+                   "plant's ROS keys yet")
+    if anchor not in ("none", "start"):
+        raise fail(f"--ros2-anchor {anchor!r}: use none or start")
+    from swarmrt.disturbance import disturbance_schedule
+    from swarmrt.ros2.plant import POSE_TYPES, parse_offset
+    from swarmrt.ros2.wire import fully_qualified
+
+    if disturbance_schedule(topo):
+        raise fail("--plant ros2 cannot apply impulse/lateral faults to real robots")
+    if pose_type not in POSE_TYPES:
+        raise fail(f"--ros2-pose-type {pose_type!r}: use {' or '.join(POSE_TYPES)}")
+    if not watchdog > 0:
+        raise fail(f"--ros2-watchdog {watchdog}: must be > 0 s")
+    try:
+        for o in offsets:
+            rid, _ = parse_offset(o)
+            if rid not in topo.robot_ids:
+                raise ValueError(f"--ros2-frame-offset {o!r}: no robot {rid!r}")
+        fully_qualified(pose_topic.format(id="R"))
+    except (ValueError, KeyError, IndexError) as exc:
+        raise fail(str(exc).replace("--frame-offset", "--ros2-frame-offset")) from None
+    args = ["--domain", str(domain), "--distro", distro, "--key-style", key_style,
+            "--cmd-type", cmd_type, "--pose-topic", pose_topic, "--pose-type", pose_type,
+            "--anchor", anchor, "--watchdog", repr(watchdog)]
+    for o in offsets:
+        args += ["--frame-offset", o]
+    return tuple(args)
 
 
 def _check_secure_dir(secure: Path, topo: Topology) -> Path:
@@ -561,6 +624,15 @@ def plant(ctx: typer.Context) -> None:
     from swarmrt.runtime.plant import main as plant_main
 
     raise typer.Exit(plant_main(list(ctx.args)))
+
+
+@app.command(name="ros2-plant", context_settings=_PASSTHROUGH, add_help_option=False)
+def ros2_plant(ctx: typer.Context) -> None:
+    """The plant of ROS 2 robots (cmd_vel / odom): `swarmrt ros2-plant TOPOLOGY --run-id RUN
+    --run-dir DIR --clock realtime` (--help for all)."""
+    from swarmrt.ros2.plant import main as ros2_plant_main
+
+    raise typer.Exit(ros2_plant_main(list(ctx.args)))
 
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)

@@ -64,6 +64,7 @@ class PlantProcess:
         start_timeout: float = 30.0,
         stop: threading.Event | None = None,
         base_dir: Path | None = None,
+        plant: Any = None,  # in place of the kinematic Plant: swarmrt.ros2.plant.Ros2Plant
     ):
         self.topology = topology
         self.base_dir = base_dir  # where ``file.py:Class`` agents are found (the topology's folder)
@@ -74,7 +75,7 @@ class PlantProcess:
         self.start_timeout = start_timeout
         self.stop = stop or threading.Event()
         self.ids = topology.robot_ids
-        self.plant = Plant(topology)
+        self.plant = plant if plant is not None else Plant(topology)
         self.q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
         self.supervisor_up = False
@@ -425,6 +426,7 @@ class PlantProcess:
     def _publish_stats(self, final: bool, complete: bool) -> None:
         counters = dict(self.counters, final=final, complete=complete, clock=self.clock,
                         disturbances=self.plant.applied)
+        counters.update(getattr(self.plant, "extra_stats", dict)())  # a Ros2Plant's watchdog
         if self.clock == "realtime":
             n = max(1, self.counters["ticks"] * max(1, len(self.ids)))
             counters["deadline_miss_rate"] = self.counters["deadline_misses"] / n

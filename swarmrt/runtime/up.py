@@ -63,6 +63,9 @@ class UpOptions:
     # "mirror": `swarmrt ros2-mirror` as a child (README "ROS 2"), with ros2_args (--domain …)
     ros2: str | None = None
     ros2_args: tuple[str, ...] = ()
+    # "ros2": robots driven through cmd_vel / odom (swarmrt.ros2.plant), with plant_args
+    plant: str = "sim"
+    plant_args: tuple[str, ...] = ()
 
 
 @dataclass
@@ -203,9 +206,10 @@ class Launcher:
         # this process's session listens before the plant can tick: a crash order at t = 0.1 s
         # must not go out before anyone carries it out
         self._bus = self._bus_session(z, self._clock_t)
-        self._spawn("plant", "plant", "swarmrt.runtime.plant",
+        self._spawn("plant", "plant",
+                    "swarmrt.ros2.plant" if self.opts.plant == "ros2" else "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
-                    + ["--start-timeout", str(self.opts.start_timeout)])
+                    + ["--start-timeout", str(self.opts.start_timeout), *self.opts.plant_args])
         return z
 
     def _spawn_robot(self, rid: str, rejoin: bool = False) -> Child:
