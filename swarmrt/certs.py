@@ -7,12 +7,13 @@
     OUT/<name>.pem           a process's certificate, common name = <name>
     OUT/<name>.key           its private key (0600, PKCS#8)
 
-for ``<name>`` in ``router``, ``plant``, ``supervisor``, ``monitor`` and every robot id. Every leaf
-certificate is good for both sides of a TLS handshake (server and client auth), so any process may
-listen or connect. Zenoh checks the name of the host it connects to against the certificate of
-the process that listens (``verify_name_on_connect``): the router's certificate names
-``localhost``, ``127.0.0.1`` and every ``--host`` given (the DNS names or IP addresses robots
-use to reach it, e.g. ``--host router`` under docker compose, ``--host 10.77.0.1``).
+for ``<name>`` in ``router``, ``plant``, ``supervisor``, ``monitor``, ``ros2`` (the ROS 2
+mirror) and every robot id. Every leaf certificate is good for both sides of a TLS handshake
+(server and client auth), so any process may listen or connect. Zenoh checks the name of the host
+it connects to against the certificate of the process that listens (``verify_name_on_connect``):
+the router's certificate names ``localhost``, ``127.0.0.1`` and every ``--host`` given (the DNS
+names or IP addresses robots use to reach it, e.g. ``--host router`` under docker compose,
+``--host 10.77.0.1``).
 
 The common name is what Zenoh's access control matches (``subjects: [{cert_common_names: …}]``,
 see :mod:`swarmrt.runtime.acl`), so a process can act only as the process its certificate names.
@@ -33,7 +34,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-SERVICE_NAMES = ("router", "plant", "supervisor", "monitor")
+SERVICE_NAMES = ("router", "plant", "supervisor", "monitor", "ros2")
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"
 

@@ -1,5 +1,6 @@
 """A fake ROS 2 robot for tests/test_ros2_plant.py, in plain zenoh-python + rosbags (no swarmrt
-ROS code): it integrates the unicycle at 100 Hz with its latest ``/<id>/cmd_vel``
+ROS code): it integrates the unicycle (Euler, over the wall time that passed) at 100 Hz with its
+latest ``/<id>/cmd_vel``
 (geometry_msgs/TwistStamped) and publishes ``/<id>/odom`` (nav_msgs/Odometry) after every step,
 with rmw_zenoh's keys and 33-byte attachment written out here from docs/design.md.
 
@@ -77,12 +78,16 @@ def main() -> int:
     print(f"fake robot {rid} ready", flush=True)
     x, y, th = ns.pose
     seq = 0
-    next_at = time.perf_counter()
+    next_at = last = time.perf_counter()
     try:
         while not stop.is_set():
             with lock:
                 v, w = cmd
-            x, y, th = x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, th + w * dt
+            # a robot moves in wall time: integrate over the time that really passed (a step
+            # of a busy machine can be late; capped, as a robot's motor controller would stop)
+            now_s = time.perf_counter()
+            h, last = min(now_s - last, 0.1), now_s
+            x, y, th = x + v * math.cos(th) * h, y + v * math.sin(th) * h, th + w * h
             seq += 1
             now = time.time_ns()
             data = bytes(STORE.serialize_cdr(odometry(now, rid, x, y, th, v, w),

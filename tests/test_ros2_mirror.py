@@ -27,6 +27,7 @@ from swarmrt.topology import load_topology
 from tests import ros2_idl
 from tests.proctools import descendants, kill_all, run_processes, wait_gone
 from tests.test_hostile import router  # noqa: F401  (the fixture: a router of the test's own)
+from tests.test_secure import certs, sim_csv  # noqa: F401  (fixtures: the run's CA, sim record)
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
@@ -109,6 +110,21 @@ def test_attachment_layout():
         wire.parse_attachment(att[:-1])
     assert len(wire.gid_of(DESIGN_TALKER_PUB)) == 16
     assert wire.gid_of(DESIGN_TALKER_PUB) != wire.gid_of(DESIGN_LISTENER_SUB)
+
+
+def test_access_control_gives_the_mirror_its_ros_keys_only():
+    from swarmrt.runtime.acl import run_access_control
+
+    acl = run_access_control(load_topology(TRIANGLE), "demo")
+    ids = [r["id"] for r in acl["rules"]]
+    assert len(ids) == len(set(ids))  # Zenoh refuses an ACL with a repeated rule id
+    (policy,) = [p for p in acl["policies"] if p["subjects"] == ["s-ros2"]]
+    rules = {r["id"]: r for r in acl["rules"] if r["id"] in policy["rules"]}
+    puts = {k for r in rules.values() if "put" in r["messages"] and r["flows"] == ["ingress"]
+            for k in r["key_exprs"]}
+    assert "*/R1/odom/*/*" in puts and "R1/odom" in puts and "*/tf/*/*" in puts
+    assert "@ros2_lv/**" in puts
+    assert not any(k.startswith("swarmrt/") for k in puts)  # never a swarmrt key
 
 
 # -- swarmrt up --ros2 mirror ----------------------------------------------------------------------
@@ -273,3 +289,54 @@ def test_up_ros2_mirror_lockstep(tmp_path, router):  # noqa: F811
     run_sim(topo, tmp_path / "sim")
     assert (run_dir / "timeseries.csv").read_bytes() == (
         tmp_path / "sim" / "timeseries.csv").read_bytes()
+
+
+# -- a closed swarm (--secure): the mirror's identity `ros2` writes only its ROS keys -------------
+
+
+@pytest.mark.processes
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_closed_swarm_confines_the_mirror(tmp_path, certs, sim_csv):  # noqa: F811
+    from dataclasses import replace
+
+    from swarmrt import keys
+    from swarmrt.runtime.zconfig import TlsFiles
+    from tests.test_secure import Rogue, Run, _client
+
+    run = Run(tmp_path, secure=certs)
+    run.opts = replace(run.opts, ros2="mirror")
+    with run:
+        ep = run.endpoint
+        ros_a = Rogue(_client(ep, TlsFiles.from_dir(certs, "ros2")))
+        ros_b = Rogue(_client(ep, TlsFiles.from_dir(certs, "ros2")))  # a ROS 2 tool's session
+        mon = Rogue(_client(ep, TlsFiles.from_dir(certs, "monitor")))
+        try:
+            assert ros_a.session and ros_b.session and mon.session, (ros_a.error, mon.error)
+            store = m.typestore()
+            mirrored_keys = [wire.topic_key(store, "/R1/odom", m.ODOMETRY),
+                             wire.topic_key(store, "/tf", m.TF_MESSAGE)]
+            for key in [*mirrored_keys, "0/R1/odom/x/y", "0/R1/secret/x/y"]:
+                ros_b.listen(key)  # exact keys, as a ROS 2 subscription declares them
+                mon.listen(key)
+            time.sleep(0.5)
+            graph = [str(r.ok.key_expr) for r in
+                     ros_b.session.liveliness().get("@ros2_lv/0/**", timeout=3.0) if r.ok]
+            ros_a.inject(keys.estimate(run.run_id, "R0"), "R0")  # a swarmrt key: denied
+            for leaf, n in (("odom", 3), ("secret", 5)):  # its own ROS key, and another one
+                for _ in range(n):
+                    ros_a.session.put(f"0/R1/{leaf}/x/y", b"\x00\x01\x00\x00")
+            time.sleep(0.5)
+        finally:
+            for s in (ros_a, ros_b, mon):
+                s.close()
+    mirrored = sum(ros_b.heard_on(k) for k in mirrored_keys)
+    print(f"\nclosed swarm: the ROS side heard {mirrored} mirrored samples, {len(graph)} tokens")
+    assert mirrored > 0  # the mirror publishes its topics in the closed swarm …
+    assert any("/NN/%/%/swarmrt_mirror" in t for t in graph)  # … and its graph tokens
+    assert ros_b.heard_on("0/R1/odom/x/y") == 3  # the ros2 identity may put on its ROS keys
+    assert ros_b.heard_on("0/R1/secret/x/y") == 0  # … and on nothing else
+    assert mon.heard == {}  # other identities get no ROS keys
+    assert run.arrivals("R1") - run.arrivals("R2") == 0  # its swarmrt puts reached nobody
+    assert run.result is not None and run.result.summary["complete"] is True
+    assert run.same_as_sim(sim_csv)

@@ -44,6 +44,7 @@ from typing import Any
 
 from swarmrt import keys, messages
 from swarmrt.messages import BadMessage
+from swarmrt.ros2 import GLOBAL_TOPICS, ROBOT_TOPICS
 from swarmrt.ros2 import messages as rmsg
 from swarmrt.ros2.wire import KEY_STYLES, Node, check_name
 from swarmrt.runtime.zconfig import direct
@@ -87,21 +88,21 @@ def robot_topics(topology: Topology, opts: MirrorOptions) -> dict[str, list[tupl
     out: dict[str, list[tuple[str, str]]] = {}
     for r in topology.robots:
         check_name(r.id, "robot id")
-        topics = []
-        if opts.robot_topics:
-            topics += [(f"/{r.id}/odom", rmsg.ODOMETRY),
-                       (f"/{r.id}/cmd_vel", CMD_TYPES[opts.cmd_type])]
-        if r.role != "leader":
-            topics.append((f"/{r.id}/leader_estimate", rmsg.ODOMETRY))
-        out[r.id] = topics
+        types = {"odom": rmsg.ODOMETRY, "cmd_vel": CMD_TYPES[opts.cmd_type],
+                 "leader_estimate": rmsg.ODOMETRY}
+        leaves = [leaf for leaf in ROBOT_TOPICS
+                  if (opts.robot_topics or leaf == "leader_estimate")
+                  and (r.role != "leader" or leaf != "leader_estimate")]
+        out[r.id] = [(f"/{r.id}/{leaf}", types[leaf]) for leaf in leaves]
     return out
 
 
 def all_topics(topology: Topology, opts: MirrorOptions) -> list[tuple[str, str]]:
     """Every (topic, type) the mirror publishes."""
     per = robot_topics(topology, opts)
-    return [t for rid in topology.robot_ids for t in per[rid]] + [("/tf", rmsg.TF_MESSAGE),
-                                                                 ("/clock", rmsg.CLOCK)]
+    types = {"tf": rmsg.TF_MESSAGE, "clock": rmsg.CLOCK}
+    return ([t for rid in topology.robot_ids for t in per[rid]]
+            + [(f"/{leaf}", types[leaf]) for leaf in GLOBAL_TOPICS])
 
 
 @dataclass
@@ -132,13 +133,8 @@ class Mirror:
         self._subs: list = []
         self.node = Node(session, opts.node, self.store, domain=opts.domain, distro=opts.distro,
                          style=opts.key_style)  # type: ignore[arg-type]
-        per = robot_topics(topology, opts)
-        self.pubs: dict[str, Any] = {}
-        for rid in self.ids:
-            for topic, typename in per[rid]:
-                self.pubs[topic] = self.node.publisher(topic, typename)
-        self.pubs["/tf"] = self.node.publisher("/tf", rmsg.TF_MESSAGE)
-        self.pubs["/clock"] = self.node.publisher("/clock", rmsg.CLOCK)
+        self.pubs: dict[str, Any] = {topic: self.node.publisher(topic, typename)
+                                     for topic, typename in all_topics(topology, opts)}
 
     # -- lifecycle -----------------------------------------------------------------------------
 

@@ -17,6 +17,11 @@ robot ``R``    put ``robot/R/estimate``, ``robot/R/cmd``, ``stats/R``; livelines
 plant          put ``plant/**``, ``clock``, ``event``, ``stats/plant``; read the whole run
 supervisor     put ``control``, ``event``, ``stats/supervisor``; serve ``topology``; read the run
 monitor        read the whole run (subscribe, query ``topology``), publish nothing
+ros2           read the whole run, as monitor; put, declare tokens and subscribe only on its
+               ROS keys (:func:`swarmrt.ros2.acl_key_exprs`: ``*/<id>/odom/*/*``, …,
+               ``*/tf/*/*``, ``*/clock/*/*`` and their ros2dds forms) and ``@ros2_lv/**``,
+               and hear others there: the ROS 2 mirror (``swarmrt ros2-mirror``) and ROS 2
+               tools given its certificate. Never a put on a swarmrt key.
 =============  ============================================================================
 
 A process without a certificate from the run's CA does not get a link at all (TLS); one with a
@@ -112,6 +117,14 @@ def access_control(
         if name == "supervisor":
             own.append(_rule(f"{name}-serve", [QUERYABLE, REPLY], [keys.topology(run)], BOTH))
         add(name, own)
+    from swarmrt.ros2 import GRAPH_KEYS, acl_key_exprs
+
+    ros = [*acl_key_exprs(robots), GRAPH_KEYS]
+    add("ros2", [
+        *(_rule(f"ros2-{tag}", msgs, [everything], flows) for tag, msgs, flows in read_all),
+        _rule("ros2-ros-put", [PUT, TOKEN, SUB, LSUB, LQUERY], ros),
+        _rule("ros2-ros-hear", [PUT, TOKEN, SUB, LSUB, REPLY], ros, ["egress"]),
+    ])
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
