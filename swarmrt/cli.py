@@ -442,7 +442,7 @@ def up(
                        "(for several machines, start the roles one by one, see the README)")
         if monitor is not None:
             raise fail("--monitor does not speak TLS yet: run a closed swarm without it")
-    ros2_args = _ros2_args(ros2, ros2_domain, ros2_distro, ros2_key_style, ros2_cmd_type)
+    ros2_args = _ros2_args(ros2, topo, ros2_domain, ros2_distro, ros2_key_style, ros2_cmd_type)
     plant_args = _ros2_plant_args(plant, clock, secure, topo, ros2_domain, ros2_distro,
                                   ros2_key_style, ros2_cmd_type, ros2_pose_topic, ros2_pose_type,
                                   ros2_frame_offset or [], ros2_anchor, ros2_watchdog)
@@ -492,7 +492,7 @@ def up(
         raise fail(result.error, code=1)
 
 
-def _ros2_args(ros2: str | None, domain: int, distro: str, key_style: str,
+def _ros2_args(ros2: str | None, topo: Topology, domain: int, distro: str, key_style: str,
                cmd_type: str) -> tuple[str, ...]:
     """The options of `swarmrt ros2-mirror` for `up --ros2 mirror` (one-line errors)."""
     if ros2 is None:
@@ -500,10 +500,13 @@ def _ros2_args(ros2: str | None, domain: int, distro: str, key_style: str,
     if ros2 != "mirror":
         raise fail(f"--ros2 {ros2!r}: use mirror")
     from swarmrt.ros2.mirror import MirrorOptions
+    from swarmrt.ros2.wire import check_name
 
     try:
         MirrorOptions(domain=domain, distro=distro, key_style=key_style,
                       cmd_type=cmd_type).check()
+        for rid in topo.robot_ids:
+            check_name(rid, "robot id")
     except ValueError as exc:
         raise fail(str(exc).replace("--", "--ros2-", 1)) from None
     return ("--domain", str(domain), "--distro", distro, "--key-style", key_style,
@@ -527,7 +530,7 @@ def _ros2_plant_args(plant: str, clock: str, secure: Path | None, topo: Topology
         raise fail(f"--ros2-anchor {anchor!r}: use none or start")
     from swarmrt.disturbance import disturbance_schedule
     from swarmrt.ros2.plant import POSE_TYPES, parse_offset
-    from swarmrt.ros2.wire import fully_qualified
+    from swarmrt.ros2.wire import check_name, fully_qualified
 
     if disturbance_schedule(topo):
         raise fail("--plant ros2 cannot apply impulse/lateral faults to real robots")
@@ -540,8 +543,12 @@ def _ros2_plant_args(plant: str, clock: str, secure: Path | None, topo: Topology
             rid, _ = parse_offset(o)
             if rid not in topo.robot_ids:
                 raise ValueError(f"--ros2-frame-offset {o!r}: no robot {rid!r}")
-        fully_qualified(pose_topic.format(id="R"))
-    except (ValueError, KeyError, IndexError) as exc:
+        for rid in topo.robot_ids:
+            check_name(rid, "robot id")
+            fully_qualified(pose_topic.format(id=rid))
+    except (KeyError, IndexError):
+        raise fail(f"--ros2-pose-topic {pose_topic!r}: the one placeholder is {{id}}") from None
+    except ValueError as exc:
         raise fail(str(exc).replace("--frame-offset", "--ros2-frame-offset")) from None
     args = ["--domain", str(domain), "--distro", distro, "--key-style", key_style,
             "--cmd-type", cmd_type, "--pose-topic", pose_topic, "--pose-type", pose_type,

@@ -112,6 +112,18 @@ def test_attachment_layout():
     assert wire.gid_of(DESIGN_TALKER_PUB) != wire.gid_of(DESIGN_LISTENER_SUB)
 
 
+def test_mirror_topics():
+    topo = load_topology(TRIANGLE)
+    full = [t for t, _ in all_topics(topo, MirrorOptions())]
+    assert full == ["/R0/odom", "/R0/cmd_vel", *(f"/R{i}/{leaf}" for i in (1, 2, 3)
+                    for leaf in ("odom", "cmd_vel", "leader_estimate")), "/tf", "/clock"]
+    types = dict(all_topics(topo, MirrorOptions(cmd_type="Twist")))
+    assert types["/R1/cmd_vel"] == m.TWIST and types["/R1/odom"] == m.ODOMETRY
+    # beside a ROS 2 plant, odom and cmd_vel belong to the robots and the plant
+    assert [t for t, _ in all_topics(topo, MirrorOptions(robot_topics=False))] == [
+        "/R1/leader_estimate", "/R2/leader_estimate", "/R3/leader_estimate", "/tf", "/clock"]
+
+
 def test_access_control_gives_the_mirror_its_ros_keys_only():
     from swarmrt.runtime.acl import run_access_control
 

@@ -257,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     from swarmrt.runtime.zconfig import open_session
     from swarmrt.topology import load_topology
 
-    p = argparse.ArgumentParser(prog="swarmrt.ros2.plant",
+    p = argparse.ArgumentParser(prog="swarmrt ros2-plant",
                                 description="Drive ROS 2 robots (cmd_vel / odom) over Zenoh.")
     add_common_args(p)
     p.add_argument("--run-dir", type=Path, required=True)
