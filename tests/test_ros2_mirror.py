@@ -15,6 +15,7 @@ import threading
 import time
 from collections import defaultdict
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -122,6 +123,87 @@ def test_mirror_topics():
     # beside a ROS 2 plant, odom and cmd_vel belong to the robots and the plant
     assert [t for t, _ in all_topics(topo, MirrorOptions(robot_topics=False))] == [
         "/R1/leader_estimate", "/R2/leader_estimate", "/R3/leader_estimate", "/tf", "/clock"]
+
+
+class _Rec:
+    def __init__(self) -> None:
+        self.msgs: list = []
+        self.seq = 0
+
+    def publish(self, msg) -> None:
+        self.msgs.append(msg)
+
+    def undeclare(self) -> None:
+        pass
+
+
+def _sample(key: str, data: bytes):
+    return SimpleNamespace(key_expr=key, payload=SimpleNamespace(to_bytes=lambda: data))
+
+
+def test_mirror_rules_without_a_bus():
+    """What the mirror makes of each message: /tf once every pose of a tick is in, odometry
+    joined with the command of its tick (inferred when it never comes), duplicates and forgeries
+    dropped, leader_estimate from the est_* diagnostics."""
+    from swarmrt import keys, messages
+    from swarmrt.ros2.mirror import Mirror
+
+    topo = load_topology(TRIANGLE, ["sim.duration=0.05"])
+    session = open_session(ZenohOptions(mode="peer"))  # nothing else on it: no traffic
+    try:
+        mirror = Mirror(session, "u", topo, MirrorOptions())
+        rec = {t: _Rec() for t in mirror.pubs}
+        mirror.pubs = rec  # type: ignore[assignment]
+        ids = topo.robot_ids
+
+        def clock(k, live):
+            mirror._on_clock(_sample(keys.clock("u"), messages.encode(
+                {"v": 1, "kind": "clock", "k": k, "t": k * 0.01, "live": live})))
+
+        def pose(rid, k, p, key_rid=None):
+            mirror._on_pose(_sample(keys.pose("u", key_rid or rid), messages.pose(rid, k, 0.0, p)))
+
+        def cmd(rid, k, u, diag=None):
+            mirror._on_cmd(_sample(keys.cmd("u", rid), messages.cmd(rid, k, u, diag or {})))
+
+        clock(0, ids)
+        for i, rid in enumerate(ids[:3]):
+            pose(rid, 0, (float(i), 0.0, 0.0))
+        assert rec["/tf"].msgs == []  # R3's pose of tick 0 is not in yet
+        pose("R3", 0, (3.0, 0.0, 0.0))
+        pose("R3", 0, (9.0, 9.0, 9.0))  # a repeat of tick 0: mirrored once
+        pose("R2", 1, (9.0, 9.0, 9.0), key_rid="R1")  # R2's pose on R1's key
+        mirror._on_cmd(_sample(keys.cmd("u", "R1"), b"\xc1garbage"))
+        assert mirror.counters["dropped_bad"] == 2
+        (tf,) = rec["/tf"].msgs
+        assert [t.transform.translation.x for t in tf.transforms] == [0.0, 1.0, 2.0, 3.0]
+        est = {"est_x": 1.0, "est_y": 2.0, "est_theta": 0.5, "est_v": 3.0, "est_omega": -1.0}
+        assert rec["/R1/odom"].msgs == []  # waits for R1's command of tick 0
+        cmd("R1", 0, (0.5, 0.25), est)
+        cmd("R1", 0, (9.0, 9.0), est)  # a second command of tick 0: the first one counts
+        (odom,) = rec["/R1/odom"].msgs
+        assert (odom.pose.pose.position.x, odom.twist.twist.linear.x,
+                odom.twist.twist.angular.z) == (1.0, 0.5, 0.25)
+        assert [c.twist.linear.x for c in rec["/R1/cmd_vel"].msgs] == [0.5]
+        (le,) = rec["/R1/leader_estimate"].msgs
+        assert (le.pose.pose.position.y, le.twist.twist.linear.x) == (2.0, 3.0)
+        cmd("R0", 0, (1.0, 0.0), {"S": 0.1})  # the leader: no estimate of itself
+        assert "/R0/leader_estimate" not in rec
+        # R3 answers tick 0, is live at 1 without answering, is gone from tick 2
+        cmd("R3", 0, (1.0, 0.5))
+        clock(1, ids)
+        clock(2, ids[:3])
+        for k in (1, 2, 3, 4):
+            pose("R3", k, (3.0 + k, 0.0, 0.0))
+        twists = [(o.twist.twist.linear.x, o.twist.twist.angular.z)
+                  for o in rec["/R3/odom"].msgs]
+        assert twists == [(1.0, 0.5), (1.0, 0.5), (0.0, 0.0)]  # ticks 0, 1 (held), 2 (gone)
+        assert mirror.counters["odom_twist_inferred"] == 2
+        mirror.close()  # the rest goes out at the end: R3's ticks 3 and 4, R2's tick 0
+        assert len(rec["/R3/odom"].msgs) == 5 and len(rec["/R2/odom"].msgs) == 1
+        assert mirror.counters["odom_twist_inferred"] == 5
+    finally:
+        session.close()
 
 
 def test_access_control_gives_the_mirror_its_ros_keys_only():

@@ -143,11 +143,12 @@ class Fleet:
         return out
 
 
-def _up(run_dir: Path, run_id: str, endpoint: str, duration: float) -> subprocess.Popen:
+def _up(run_dir: Path, run_id: str, endpoint: str, duration: float,
+        *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE), "--out", str(run_dir),
          "--run-id", run_id, "--duration", str(duration), "--connect", endpoint, "--no-progress",
-         "--clock", "realtime", "--plant", "ros2", "--set", KANAYAMA],
+         "--clock", "realtime", "--plant", "ros2", "--set", KANAYAMA, *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
@@ -193,9 +194,10 @@ def test_ros2_plant_closes_the_loop_and_converges(tmp_path, router):  # noqa: F8
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_ros2_plant_watchdog_when_a_robot_dies(tmp_path, router):  # noqa: F811
-    """A fake robot killed mid-run: its cmd_vel becomes (0, 0) and the summary says so."""
+    """A fake robot killed mid-run: its cmd_vel becomes (0, 0) and the summary says so. The
+    mirror runs beside the ROS 2 plant, leaving odom and cmd_vel to the robots and the plant."""
     duration, kill_k = 6.0, 250
-    topo = load_topology(TRIANGLE, [KANAYAMA])
+    topo = load_topology(TRIANGLE, [KANAYAMA, f"sim.duration={duration}"])
     run_id = f"t-ros2wd-{os.getpid()}"
     store = m.typestore()
     session = open_session(ZenohOptions(connect=(router,)))
@@ -212,12 +214,25 @@ def test_ros2_plant_watchdog_when_a_robot_dies(tmp_path, router):  # noqa: F811
         with lock:
             clock_k[0] = max(clock_k[0], messages.decode(sample.payload.to_bytes(), "clock")["k"])
 
+    tokens: set[str] = set()
+    tf = [0]
+
+    def on_token(sample) -> None:
+        with lock:
+            tokens.add(str(sample.key_expr))
+
+    def on_tf(sample) -> None:
+        with lock:
+            tf[0] += 1
+
     subs = [session.declare_subscriber(wire.topic_key(store, "/R3/cmd_vel", m.TWIST_STAMPED),
                                        on_cmd),
-            session.declare_subscriber(keys.clock(run_id), on_clock)]
+            session.declare_subscriber(keys.clock(run_id), on_clock),
+            session.declare_subscriber(wire.topic_key(store, "/tf", m.TF_MESSAGE), on_tf),
+            session.liveliness().declare_subscriber("@ros2_lv/0/**", on_token)]
     fleet = Fleet(topo, router)
     try:
-        up = _up(tmp_path / "up", run_id, router, duration)
+        up = _up(tmp_path / "up", run_id, router, duration, "--ros2", "mirror")
         deadline = time.monotonic() + 300
         while clock_k[0] < kill_k and up.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -243,3 +258,15 @@ def test_ros2_plant_watchdog_when_a_robot_dies(tmp_path, router):  # noqa: F811
     assert set(after[first_zero:]) == {(0.0, 0.0)}
     assert len(after) - first_zero >= ros2["cmd_vel_zeroed"]  # + the stop at the end
     assert ros2["cmd_vel_zeroed"] > 0
+    # the graph: the plant publishes cmd_vel and subscribes to odom; the mirror keeps off both
+    parts = [t.split("/") for t in tokens]  # @ros2_lv/dom/zid/nid/eid/KIND/encl/ns/node/topic/…
+    ours = [(p[5], p[8], p[9]) for p in parts if p[5] in ("MP", "MS")]
+    assert {p[8] for p in parts if p[5] == "NN"} == {"swarmrt_plant", "swarmrt_mirror"}
+    plant_topics = {(kind, topic) for kind, node, topic in ours if node == "swarmrt_plant"}
+    assert plant_topics == {*(("MP", f"%{r}%cmd_vel") for r in topo.robot_ids),
+                            *(("MS", f"%{r}%odom") for r in topo.robot_ids)}
+    mirror_topics = {topic for kind, node, topic in ours if node == "swarmrt_mirror"
+                     and kind == "MP"}
+    assert mirror_topics == {"%tf", "%clock", "%R1%leader_estimate", "%R2%leader_estimate",
+                             "%R3%leader_estimate"}
+    assert tf[0] == topo.ticks + 1  # /tf of the odometry poses, every tick

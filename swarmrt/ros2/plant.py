@@ -209,10 +209,10 @@ class Ros2Plant:
     def close(self) -> None:
         for sub in self._subs:
             sub.undeclare()
-        for pub in self._pubs.values():
-            with_zero = rmsg.twist(self.store, 0.0, 0.0) if self.cmd_type == "Twist" else \
-                rmsg.twist_stamped(self.store, time.time_ns(), "", 0.0, 0.0)
-            pub.publish(with_zero)  # the robots stop when the run ends
+        for rid, pub in self._pubs.items():
+            zero = (rmsg.twist(self.store, 0.0, 0.0) if self.cmd_type == "Twist" else
+                    rmsg.twist_stamped(self.store, time.time_ns(), base_frame(rid), 0.0, 0.0))
+            pub.publish(zero)  # the robots stop when the run ends
             pub.undeclare()
         self.node.close()
 
