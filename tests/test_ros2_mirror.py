@@ -221,6 +221,51 @@ def test_access_control_gives_the_mirror_its_ros_keys_only():
     assert not any(k.startswith("swarmrt/") for k in puts)  # never a swarmrt key
 
 
+@pytest.mark.parametrize("distro,style", [("jazzy", "rmw_zenoh"), ("humble", "rmw_zenoh"),
+                                          ("jazzy", "ros2dds")])
+def test_node_puts_as_its_style_says(distro, style):
+    """On one session (Zenoh delivers locally): rmw_zenoh style — the topic's key, 33-byte
+    attachments numbered 1, 2, …, a node token and a publisher token, gone when the node closes;
+    ros2dds — the bare topic, no attachment, no token."""
+    store = m.typestore(distro)
+    session = open_session(ZenohOptions(mode="peer"))
+    got: list = []
+    try:
+        node = wire.Node(session, "probe", store, distro=distro, style=style)  # type: ignore[arg-type]
+        key = wire.topic_key(store, "/R1/odom", m.ODOMETRY, distro=distro, style=style)  # type: ignore[arg-type]
+        sub = session.declare_subscriber(key, lambda s: got.append(
+            (s.payload.to_bytes(), None if s.attachment is None else s.attachment.to_bytes())))
+        pub = node.publisher("/R1/odom", m.ODOMETRY)
+        msg = m.odometry(store, 5, "world", "R1/base_link", 1.0, 2.0, 3.0, 4.0, 5.0)
+        pub.publish(msg)
+        pub.publish(msg)
+        time.sleep(0.3)
+
+        def graph():
+            return sorted(str(r.ok.key_expr) for r in
+                          session.liveliness().get("@ros2_lv/**", timeout=1.0) if r.ok)
+
+        tokens = graph()
+        sub.undeclare()
+        pub.undeclare()
+        node.close()
+        time.sleep(0.2)
+        assert graph() == []
+    finally:
+        session.close()
+    assert [data for data, _ in got] == [m.cdr(store, msg)] * 2
+    if style == "ros2dds":
+        assert key == "R1/odom" and [a for _, a in got] == [None, None] and tokens == []
+        return
+    assert [wire.parse_attachment(a)[0] for _, a in got] == [1, 2]
+    zid = str(session.info.zid())
+    hash_ = "TypeHashNotSupported" if distro == "humble" else m.type_hash(store, m.ODOMETRY)
+    assert key.endswith("/" + hash_)
+    assert tokens == [wire.node_token(0, zid, 0, "probe"),
+                      wire.entity_token("MP", 0, zid, 0, 1, "probe", "/R1/odom",
+                                        "nav_msgs::msg::dds_::Odometry_", hash_)]
+
+
 # -- swarmrt up --ros2 mirror ----------------------------------------------------------------------
 
 

@@ -110,6 +110,32 @@ def test_watchdog_zeroes_and_records():
         session.close()
 
 
+def test_pose_from_motion_capture_with_a_frame_offset():
+    """--pose-type PoseStamped on a topic of one's own; --anchor start."""
+    topo = load_topology(TRIANGLE)
+    session = open_session(ZenohOptions(mode="peer"))
+    try:
+        plant = Ros2Plant(topo, session, pose_type="PoseStamped", pose_topic="/mocap/{id}",
+                          anchor_start=True)
+        assert plant.pose_topics["R2"] == "/mocap/R2"
+        store = m.typestore()
+        for i, rid in enumerate(topo.robot_ids):
+            data = m.cdr(store, m.pose_stamped(store, 0, "mocap", 0.5 * i, -1.0, 0.2))
+            plant._on_pose(rid)(SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda d=data: d)))
+        assert plant.wait_for_odometry(1.0) == []
+        for r in topo.robots:  # the first pose of each robot is its scenario pose
+            assert plant.poses[r.id] == pytest.approx(tuple(r.pose))
+        data = m.cdr(store, m.pose_stamped(store, 0, "mocap", 2.5, -1.0, 0.2))
+        plant._on_pose("R3")(SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: data)))
+        plant.disturb(1)
+        x3, y3, th3 = topo.robots[3].pose
+        c, s_ = math.cos(th3 - 0.2), math.sin(th3 - 0.2)  # 1 m along the mocap x axis, rotated
+        assert plant.poses["R3"] == pytest.approx((x3 + c * 1.0, y3 + s_ * 1.0, th3))
+        plant.close()
+    finally:
+        session.close()
+
+
 # -- the loop closed over Zenoh --------------------------------------------------------------------
 
 
