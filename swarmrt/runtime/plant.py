@@ -455,21 +455,30 @@ class PlantProcess:
             )
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="swarmrt plant",
-                                description="Run the simulated plant on Zenoh.")
-    add_common_args(p)
-    p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+def add_plant_args(p: argparse.ArgumentParser) -> None:
+    """The flags of every plant process (the simulated one, the ROS 2 one)."""
     p.add_argument("--start-timeout", type=float, default=30.0)
     p.add_argument("--stall-timeout", type=float, default=DEFAULT_STALL_TIMEOUT_S,
                    help="lockstep: end the run (exit 5) when a tick waits this long [s]; 0: never")
     p.add_argument("--membership", choices=["liveliness", "launcher"], default="liveliness",
                    help="who says a robot's process is gone: its liveliness token (default), or "
                         "the launcher that started it (swarmrt up), relayed by the supervisor")
-    ns = p.parse_args(argv)
+
+
+def check_plant_args(p: argparse.ArgumentParser, ns: argparse.Namespace) -> None:
     if ns.stall_timeout < 0 or ns.start_timeout < 0:
         p.error("--stall-timeout and --start-timeout must be ≥ 0")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="swarmrt plant",
+                                description="Run the simulated plant on Zenoh.")
+    add_common_args(p)
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    add_plant_args(p)
+    ns = p.parse_args(argv)
+    check_plant_args(p, ns)
     stop = threading.Event()
     install_stop_handlers(stop)
     watch_parent(stop)

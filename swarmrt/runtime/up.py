@@ -86,6 +86,12 @@ class UpOptions:
     peers: bool = False
     # a tick (lockstep) or the plant (both clocks) silent this long ends the run; 0: never
     stall_timeout: float = DEFAULT_STALL_TIMEOUT_S
+    # "mirror": `swarmrt ros2-mirror` as a child (README "ROS 2"), with ros2_args (--domain …)
+    ros2: str | None = None
+    ros2_args: tuple[str, ...] = ()
+    # "ros2": robots driven through cmd_vel / odom (swarmrt.ros2.plant), with plant_args
+    plant: str = "sim"
+    plant_args: tuple[str, ...] = ()
 
 
 @dataclass
@@ -231,13 +237,16 @@ class Launcher:
             self._spawn_spare(rid)
         if self.opts.monitor:
             self._start_monitor(monitor)
+        if self.opts.ros2 == "mirror":
+            self._start_ros2_mirror(monitor)
         # this process's session listens before the plant can tick: a crash order at t = 0.1 s
         # must not go out before anyone carries it out
         self._bus = self._bus_session(z, self._clock_t)
-        self._spawn("plant", "plant", "swarmrt.runtime.plant",
+        self._spawn("plant", "plant",
+                    "swarmrt.ros2.plant" if self.opts.plant == "ros2" else "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
                     + ["--start-timeout", str(self.opts.start_timeout),
-                       "--stall-timeout", str(self.opts.stall_timeout)])
+                       "--stall-timeout", str(self.opts.stall_timeout), *self.opts.plant_args])
         self._started_at = time.monotonic()
         return z
 
@@ -263,6 +272,19 @@ class Launcher:
         child = self._spawn("monitor", "monitor", "swarmrt.cli", args)
         # importing Rerun takes seconds on a busy machine: wait longer than for the router
         self._wait_for_any(child, ("recording:", "logging to", "web viewer:"), MONITOR_READY_S)
+
+    def _start_ros2_mirror(self, z: ZenohOptions) -> None:
+        """``swarmrt ros2-mirror`` as a child, subscribed before the plant ticks (read-only)."""
+        from swarmrt.ros2.mirror import READY_LINE
+
+        args = ["ros2-mirror", "--run-id", self.run_id, "--topology", str(self.topology_path),
+                *self.opts.ros2_args, *(a for e in z.connect for a in ("--connect", e))]
+        if self.opts.secure_dir is not None:
+            args += ["--secure", str(self.opts.secure_dir)]
+        for ov in self.opts.overrides:
+            args += ["--set", ov]
+        child = self._spawn("ros2-mirror", "ros2", "swarmrt.cli", args)
+        self._wait_for_any(child, (READY_LINE,), MONITOR_READY_S)
 
     def _wait_for_any(self, child: Child, lines: tuple[str, ...], timeout: float) -> None:
         deadline = time.monotonic() + timeout
@@ -596,7 +618,7 @@ class Launcher:
                 with contextlib.suppress(OSError):
                     c.proc.stdin.close()  # an unused spare ends on end of input
         order = [n for n, c in self.children.items() if c.role in ("robot", "spare")]
-        order += ["plant", "supervisor", "monitor"]
+        order += ["plant", "supervisor", "monitor", "ros2-mirror"]
         # a process the OS has stopped would hold every wait below: it is ended first
         stopped = {s.split(" ", 1)[0] for s in self.stopped_children()}
         self._signal([n for n in self.children if n in stopped], signal.SIGKILL)
