@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.text import Text
 
 from swarmrt import __version__
+from swarmrt.helpstyle import conventional_help
 from swarmrt.topology import Topology, TopologyError, load_topology
 
 app = typer.Typer(
@@ -20,10 +21,15 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain help: help texts quote units and paths ("[s]", "swarmrt[bench]") that Rich markup
+    # would swallow
+    rich_markup_mode=None,
 )
-# wide enough for the metrics table when output is not a terminal (pipes, CI logs)
-console = Console(width=None if sys.stdout.isatty() else 160)
-err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
+# wide enough for the metrics table when output is not a terminal (pipes, CI logs). No markup:
+# what is printed quotes paths, ids, errors and units ("[m]") that Rich would take for tags;
+# styled text is built as rich.text.Text
+console = Console(width=None if sys.stdout.isatty() else 160, markup=False)
+err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160, markup=False)
 
 EXIT_INVALID = 2
 
@@ -37,6 +43,20 @@ SetOpt = Annotated[
         "--set", help="Override a topology key, KEY=VALUE (repeatable), e.g. estimator.gamma=5"
     ),
 ]
+
+ImportOpt = Annotated[
+    list[str] | None,
+    typer.Option("--import", help="Import MODULE (a dotted name, or a .py file) whose "
+                 "@register_agent classes the topology names (repeatable); adds to [agents] "
+                 "modules, in every process of the run"),
+]
+
+
+def with_imports(overrides: list[str] | None, imports: list[str] | None) -> list[str]:
+    """``--set`` overrides followed by those of ``--import`` (appends to ``[agents] modules``)."""
+    from swarmrt.topology import import_override
+
+    return [*(overrides or []), *(import_override(m) for m in imports or ())]
 
 
 ReportFlag = Annotated[
@@ -96,7 +116,8 @@ def warn_faults(topo: Topology) -> None:
     from swarmrt.faults import fault_warnings
 
     for w in fault_warnings(topo):
-        err_console.print(f"[bold yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
+        err_console.print(Text.assemble(("warning:", "bold yellow"), " ", w), highlight=False,
+                          soft_wrap=True)
 
 
 def _version(value: bool) -> None:
@@ -107,17 +128,19 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True)] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit")] = False,
 ) -> None:
     """swarmrt: each robot its own process, a plant, a supervisor — or all in one (`sim`)."""
 
 
 @app.command()
-def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None) -> None:
-    """Check a scenario file: exit 0 when valid, exit 2 with one line naming the problem.
+def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None,
+             import_: ImportOpt = None) -> None:
+    """Check a scenario file: exit 0 when valid, 2 with one line naming the problem.
 
     Fault schedules that break the spanning tree are warnings (stderr), not errors."""
-    topo = load_or_exit(topology, set_, faults=fault)
+    topo = load_or_exit(topology, with_imports(set_, import_), faults=fault)
     warn_faults(topo)
     console.print(
         f"{topology}: ok — {len(topo.robots)} robots ({topo.leader_id} leads), "
@@ -139,6 +162,7 @@ def sim(
     report_: ReportFlag = False,
     monitor: MonitorOpt = None,
     monitor_every: MonitorEveryOpt = 1,
+    import_: ImportOpt = None,
 ) -> None:
     """Run the scenario in one process (the reference for every other runtime)."""
     from contextlib import ExitStack
@@ -147,7 +171,7 @@ def sim(
     from swarmrt.run import default_run_dir
     from swarmrt.sim import run_sim
 
-    topo = load_or_exit(topology, set_, duration, fault)
+    topo = load_or_exit(topology, with_imports(set_, import_), duration, fault)
     warn_faults(topo)
     from swarmrt.faults import PROCESS_KINDS
 
@@ -309,6 +333,7 @@ def up(
         help="Watch the swarm in Rerun: save (RUN/monitor.rrd), spawn, web, connect=URL")] = None,
     monitor_every: Annotated[int, typer.Option(help="Monitor: log every n-th tick")] = 1,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+    import_: ImportOpt = None,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
@@ -320,7 +345,7 @@ def up(
 
     if clock not in ("lockstep", "realtime"):
         raise fail(f"--clock {clock!r}: use lockstep or realtime")
-    overrides = list(set_ or [])
+    overrides = with_imports(set_, import_)
     if duration is not None:
         overrides.append(f"sim.duration={duration!r}")
     topo = load_or_exit(topology, overrides, faults=fault)
@@ -412,8 +437,10 @@ def certs(
     )] = None,
     days: Annotated[int, typer.Option(help="Validity of the certificates [days]")] = 365,
 ) -> None:
-    """A closed swarm's certificates (mutual TLS) and its access control (only robots publish on
-    their own keys): OUT/ca.pem, OUT/<name>.pem + .key per process, OUT/access_control.json5."""
+    """Make a closed swarm's certificates (mutual TLS) and access control.
+
+    OUT/ca.pem, OUT/<name>.pem + .key per process, OUT/access_control.json5 (only robots publish
+    on their own keys)."""
     from swarmrt.certs import check_names, write_certs
     from swarmrt.keys import check_run_id
     from swarmrt.runtime.acl import access_control, run_access_control, write_access_control
@@ -495,8 +522,9 @@ def report_cmd(
         help="Scenario file; default: the one recorded in summary.json")] = None,
     set_: SetOpt = None,
 ) -> None:
-    """Figures (PNG, like the paper's Figs. 6–15) and a Markdown page of a finished run:
-    RUN_DIR/figures/*.png and RUN_DIR/report.md."""
+    """Write a finished run's figures and report page.
+
+    RUN_DIR/figures/*.png (like the paper's Figs. 6–15) and RUN_DIR/report.md."""
     if set_ and topology is None:
         raise fail("--set needs --topology (the topology recorded in the run has its overrides)")
     write_report(run_dir, load_or_exit(topology, set_) if topology is not None else None)
@@ -507,8 +535,10 @@ def summarize(
     run_dir: Annotated[Path, typer.Argument(help="Folder of a run that ended without a summary")],
     force: Annotated[bool, typer.Option(help="Rebuild even if summary.json exists")] = False,
 ) -> None:
-    """Rebuild RUN_DIR/summary.json from what a killed run recorded (timeseries.csv and the
-    topology.toml written at its start); marked "complete": false unless every tick is there."""
+    """Rebuild RUN_DIR/summary.json from what a killed run recorded.
+
+    Reads timeseries.csv and the topology.toml written at the run's start; the summary is marked
+    "complete": false unless every tick is there."""
     from swarmrt.run import RunFolderError, summarize_run
 
     try:
@@ -545,6 +575,7 @@ def sweep(
     plots: Annotated[bool, typer.Option(
         help="Write PNG plots of each metric against each parameter")] = True,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+    import_: ImportOpt = None,
 ) -> None:
     """Run a parameter sweep and write sweep.json, sweep.csv and plots (see swarmrt/sweep.py)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -553,11 +584,12 @@ def sweep(
 
     if runtime not in ("sim", "up"):
         raise fail(f"--runtime {runtime!r}: use sim or up")
+    set_ = with_imports(set_, import_)
     topo = load_or_exit(topology, set_)
     folder = out or Path("runs") / f"sweep-{time.strftime('%Y%m%d-%H%M%S')}-{topo.name}"
     show = progress and sys.stderr.isatty()
     bar = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                   TextColumn("{task.fields[last]}", markup=False), TimeElapsedColumn(),
                    console=err_console, transient=True, disable=not show)
     with bar:
         task = bar.add_task("sweep", total=None, last="")
@@ -606,8 +638,10 @@ def experiments(
         help="Run only this experiment (file stem, repeatable); a partial report")] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
 ) -> None:
-    """Run the paper's experiments (experiments/*.toml) and write the report with a verdict per
-    claim: OUT/README.md and its figures (see swarmrt/experiments.py)."""
+    """Run the paper's experiments and write the report with a verdict per claim.
+
+    Every file of experiments/*.toml; the report is OUT/README.md and its figures (see
+    swarmrt/experiments.py)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from swarmrt.experiments import ExperimentError, run_experiments
@@ -616,7 +650,7 @@ def experiments(
         raise fail(f"--runtime {runtime!r}: use sim or up")
     show = progress and sys.stderr.isatty()
     bar = Progress(TextColumn("[bold]experiments"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                   TextColumn("{task.fields[last]}", markup=False), TimeElapsedColumn(),
                    console=err_console, transient=True, disable=not show)
     with bar:
         task = bar.add_task("experiments", total=None, last="")
@@ -654,7 +688,7 @@ def bench(
     realtime_robots: Annotated[str | None, typer.Option(
         help="Robot counts of the real-time runs (default: those of --robots ≤ 64)")] = None,
     alternatives: Annotated[bool, typer.Option(
-        help="Also ZeroMQ and Cyclone DDS when installed (pip install 'swarmrt\\[bench]')")] = True,
+        help="Also ZeroMQ and Cyclone DDS when installed (pip install 'swarmrt[bench]')")] = True,
     sim_targets: Annotated[bool, typer.Option(
         help="Also time 100 robots × 60 s and a 100-run sweep on 2 workers (in-process)")] = False,
     triangle: Annotated[Path, typer.Option(
@@ -664,7 +698,7 @@ def bench(
     only: Annotated[str | None, typer.Option(help=(
         "Run only these parts, comma-separated: inprocess, lockstep, realtime, latency"))] = None,
 ) -> None:
-    """Measure lockstep/in-process speed, real-time jitter, latency and memory (issue 7)."""
+    """Measure lockstep/in-process speed, real-time jitter, latency and memory."""
     import json
 
     from swarmrt.bench.report import print_report, update_markdown
@@ -699,6 +733,9 @@ def bench(
     if results.get("errors"):
         raise fail(f"{len(results['errors'])} benchmark run(s) failed; first: "
                    f"{results['errors'][0]}", code=1)
+
+
+conventional_help(app)  # usual help style: TOPOLOGY, FLOAT, PATH; no <bool> (swarmrt/helpstyle.py)
 
 
 def main() -> None:

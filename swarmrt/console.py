@@ -9,6 +9,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
+from rich.text import Text
 
 from swarmrt.topology import Topology
 
@@ -17,25 +18,41 @@ def _num(x: Any, fmt: str = ".4f") -> str:
     return "—" if x is None else format(x, fmt)
 
 
+def recorded_length(summary: dict[str, Any]) -> float:
+    """Simulated seconds the run recorded (its last row's t): an interrupted run's length, not
+    the configured ``duration_s``."""
+    until = summary.get("recorded_until_s")
+    return float(summary["duration_s"] if until is None else until)
+
+
 def metrics_table(summary: dict[str, Any], topology: Topology) -> Table:
     """Per-robot metrics, with the paper's RMSE beside ours where the scenario has it."""
     paper = topology.paper.rmse
+    until = recorded_length(summary)
+    length = (f"{summary['duration_s']:g} s" if summary.get("complete", True)
+              else f"{until:g} of {summary['duration_s']:g} s (incomplete)")
     title = (
-        f"{topology.name}: {summary['mode']} ({summary['clock']}), {summary['duration_s']:g} s, "
+        f"{topology.name}: {summary['mode']} ({summary['clock']}), {length}, "
         f"leader {summary['leader_form']}, estimator {summary['estimator']}, "
         f"follower {summary['follower_controller']}"
     )
-    table = Table(title=title, title_justify="left")
-    table.add_column("robot")
-    table.add_column("role")
-    table.add_column("RMSE pos [m]", justify="right")
+    # every text is a Text, never markup: "[m]" would be read as a style tag and vanish, and the
+    # title holds the scenario's name
+    table = Table(title=Text(title), title_justify="left")
+
+    def column(header: str, justify: Any = "right") -> None:
+        table.add_column(Text(header), justify=justify)
+
+    column("robot", "left")
+    column("role", "left")
+    column("RMSE pos [m]")
     if paper:
-        table.add_column("paper RMSE", justify="right")
-        table.add_column("ours/paper", justify="right")
-    table.add_column("final err [m]", justify="right")
-    table.add_column("RMSE θ [rad]", justify="right")
-    table.add_column("est. err |x,y| [m]", justify="right")
-    table.add_column("1/Ω guard", justify="right")
+        column("paper RMSE [m]")
+        column("ours/paper")
+    column("final err [m]")
+    column("RMSE θ [rad]")
+    column("est. err |x,y| [m]")
+    column("1/Ω guard")
     for rid, m in summary["robots"].items():
         row = [rid, m["role"], _num(m["rmse_position"])]
         if paper:
@@ -51,12 +68,12 @@ def metrics_table(summary: dict[str, Any], topology: Topology) -> Table:
         g = m.get("pd_guard")
         row.append(f"{100 * g['active_fraction']:.1f} %"
                    if g and g["active_fraction"] is not None else "—")
-        table.add_row(*row)
+        table.add_row(*(Text(c) for c in row))
     ct = summary.get("convergence_time_s")
-    table.caption = (
+    table.caption = Text(
         f"E_final = {_num(summary['E_final'])}; convergence "
         f"(E < {summary['convergence_threshold']:g})"
-        f" at {_num(ct, '.2f')} s; RMSE over t = 0…{summary['duration_s']:g} s incl. t = 0"
+        f" at {_num(ct, '.2f')} s; RMSE over t = 0…{until:g} s incl. t = 0"
         + (f"; {summary['real_time_factor']:.1f}× real time"
            if summary.get("real_time_factor") else "")
     )

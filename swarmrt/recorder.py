@@ -23,7 +23,7 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from swarmrt.agent import Output, agent_name_for, resolve_agent
+from swarmrt.agent import Output, agent_diag_keys
 from swarmrt.control.kinematics import Pose
 from swarmrt.reference import ReferenceRobot, rates_from_spec
 from swarmrt.topology import Topology
@@ -34,10 +34,7 @@ POSE_FIELDS = ("x", "y", "theta", "v", "omega")
 
 def diag_keys_by_robot(topology: Topology,
                        base_dir: Path | None = None) -> dict[str, tuple[str, ...]]:
-    return {
-        r.id: resolve_agent(agent_name_for(r, topology), base_dir).diag_keys
-        for r in topology.robots
-    }
+    return {r.id: agent_diag_keys(r, topology, base_dir) for r in topology.robots}
 
 
 def columns(topology: Topology, diag_keys: Mapping[str, Sequence[str]]) -> list[str]:

@@ -42,8 +42,8 @@ def default_run_dir(topology: Topology, root: str | Path = "runs") -> Path:
 
 
 def _absolute_agents(data: Any, base: Path) -> Any:
-    """``agent = "file.py:Class"`` entries made absolute (they were relative to the source file's
-    folder; the copy lives in the run folder)."""
+    """``agent = "file.py:Class"`` and ``[agents] modules`` file entries made absolute (they were
+    relative to the source file's folder; the copy lives in the run folder)."""
     if isinstance(data, dict):
         out = {}
         for key, value in data.items():
@@ -51,6 +51,12 @@ def _absolute_agents(data: Any, base: Path) -> Any:
                 file, _, cls = value.rpartition(":")
                 if file.endswith(".py") and not Path(file).is_absolute():
                     value = f"{(base / file).resolve()}:{cls}"
+            elif key == "modules" and isinstance(value, list):  # [agents] modules: files too
+                from swarmrt.agent import is_module_path
+
+                value = [str((base / v).resolve())
+                         if isinstance(v, str) and is_module_path(v) and not Path(v).is_absolute()
+                         else v for v in value]
             out[key] = _absolute_agents(value, base)
         return out
     if isinstance(data, list):
@@ -176,8 +182,10 @@ def build_summary(
     summary.update(run_metrics(ts, topology))
     # the topology exactly as run (after --set/--duration overrides), for `swarmrt report`
     summary["topology_effective"] = topology.model_dump(mode="json")
-    if wall_time_s:
-        summary["real_time_factor"] = topology.sim.duration / wall_time_s
+    if wall_time_s and summary.get("recorded_until_s") is not None:
+        # simulated seconds recorded per wall second: an interrupted run covered less than
+        # sim.duration in that wall time
+        summary["real_time_factor"] = summary["recorded_until_s"] / wall_time_s
     if extra:
         summary.update(extra)
     return summary

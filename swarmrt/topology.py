@@ -8,6 +8,7 @@ See ``topologies/triangle.toml`` for a commented example of every section.
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import re
 import tomllib
@@ -185,6 +186,15 @@ class PaperSection(_Strict):
     rmse: dict[str, Real] = Field(default_factory=dict)
 
 
+class AgentsSection(_Strict):
+    """``[agents]``: modules imported before agents are looked up, so that the classes they
+    register (``@swarmrt.agent.register_agent("name")``) can be named by ``agent = "name"``.
+    Each entry is a dotted module name (installed, or on ``PYTHONPATH``) or a ``.py`` file
+    relative to the topology file's folder; ``--import`` adds entries from the command line."""
+
+    modules: list[str] = Field(default_factory=list)
+
+
 class Topology(_Strict):
     """A whole scenario. Build it with :func:`load_topology` or :func:`parse_topology`."""
 
@@ -200,6 +210,7 @@ class Topology(_Strict):
     metrics: MetricsSection = MetricsSection()
     paper: PaperSection = PaperSection()
     faults: list[FaultSpec] = Field(default_factory=list)
+    agents: AgentsSection = AgentsSection()
 
     # --- derived views, computed on demand (the model stays the single source of truth) ---
 
@@ -336,9 +347,13 @@ def apply_override(raw: dict, assignment: str, path: str | Path | None = None) -
 
     VALUE is read as a TOML value (numbers, booleans, strings, arrays); a bare word that is not
     valid TOML is taken as a string. ``robots.<id>.<key>`` addresses a robot by its id.
+    ``KEY+=VALUE`` appends to the array KEY (an array VALUE: each item), e.g.
+    ``agents.modules+="my_agents.py"`` (what ``--import`` gives).
     """
     key, sep, value = assignment.partition("=")
     key = key.strip()
+    append = key.endswith("+")
+    key = key.removesuffix("+").strip()
     if not sep or not key:
         raise TopologyError(path, f"--set {assignment}", "expected KEY=VALUE",
                             "e.g. --set sim.dt=0.02")
@@ -366,7 +381,25 @@ def apply_override(raw: dict, assignment: str, path: str | Path | None = None) -
     if not isinstance(node, dict):
         raise TopologyError(path, f"--set {key}", f"{'.'.join(parts[:-1])} is not a table",
                             "robots are addressed by id, e.g. --set robots.R1.pose=[0,0,1]")
+    if append:
+        current = node.setdefault(parts[-1], [])
+        if not isinstance(current, list):
+            raise TopologyError(path, f"--set {key}+=", f"{key} is not an array",
+                                f"+= appends to arrays; write --set {key}=VALUE")
+        current.extend(parsed if isinstance(parsed, list) else [parsed])
+        return
     node[parts[-1]] = parsed
+
+
+def import_override(entry: str) -> str:
+    """The ``--set`` override of ``--import ENTRY``: appended to ``[agents] modules``. A file
+    path is made absolute (it was relative to the working directory, where the entries of the
+    file are relative to the topology's folder)."""
+    from swarmrt.agent import is_module_path
+
+    if is_module_path(entry):
+        entry = str(Path(entry).resolve())
+    return "agents.modules+=" + json.dumps([entry])
 
 
 def _did_you_mean(word: str, options: Iterable[Any]) -> str:
@@ -510,9 +543,10 @@ _MODELS: dict[str, type[BaseModel]] = {
     "graph": GraphSection,
     "metrics": MetricsSection,
     "paper": PaperSection,
+    "agents": AgentsSection,
 }
 _SECTIONS = ("sim", "reference", "leader", "estimator", "follower", "robots", "graph", "metrics",
-             "paper", "faults")
+             "paper", "faults", "agents")
 _TUPLE_LEN = {"pose": 3, "start": 3, "offset": 2}
 _EXAMPLES = {
     "name": 'name = "my-scenario" at the top of the file',
@@ -535,6 +569,7 @@ _EXAMPLES = {
     "period": "period = 60.0 (s)",
     "rmse": "rmse = { R0 = 1.66, R1 = 2.64 }",
     "faults": "[[faults]] tables",
+    "modules": 'modules = ["my_package.agents", "my_agents/wanderer.py"]',
 }
 
 
@@ -880,8 +915,23 @@ def check_agents(
     Resolving a ``file.py:Class`` agent imports that file, so this is a separate step that the
     CLI runs, not part of :func:`validate_raw`.
     """
-    from swarmrt.agent import AgentLookupError, agent_name_for, available_agents, resolve_agent
+    from swarmrt.agent import (
+        AgentLookupError,
+        agent_name_for,
+        available_agents,
+        import_agent_modules,
+        resolve_agent,
+    )
 
+    try:
+        import_agent_modules(topo.agents.modules, base_dir)
+    except AgentLookupError as exc:
+        raise TopologyError(path, _at(text, ["agents", "modules"], "agents.modules"), str(exc),
+                            exc.fix) from None
+    except Exception as exc:  # the user's module itself failed to import
+        raise TopologyError(path, _at(text, ["agents", "modules"], "agents.modules"),
+                            f"an agent module failed to import: {type(exc).__name__}: {exc}",
+                            "fix that module") from None
     checked: set[str] = set()
     for n, r in enumerate(topo.robots):
         name = agent_name_for(r, topo)
@@ -894,13 +944,14 @@ def check_agents(
             resolve_agent(name, base_dir)
         except AgentLookupError as exc:
             if ":" in name:
-                raise TopologyError(path, where, str(exc), "check the file path (relative to the "
-                                    "topology file's folder) and the class name") from None
+                raise TopologyError(path, where, str(exc), exc.fix) from None
             known = available_agents()
             hint = _did_you_mean(name, known)
             raise TopologyError(path, where, f"unknown agent {_short(name)}",
                                 (hint + " " if hint else "") + f"known agents: {', '.join(known)}"
-                                " (or 'path/to/file.py:ClassName')") from None
+                                " — a class of your own: 'path/to/file.py:ClassName', or list "
+                                "the module that registers it in [agents] modules (or "
+                                "--import MODULE)") from None
         except Exception as exc:  # the user's agent module itself failed to import
             raise TopologyError(path, where, f"agent {_short(name)} failed to load: "
                                 f"{type(exc).__name__}: {exc}", "fix the agent's module") from None

@@ -195,16 +195,19 @@ def machine_line(m: dict[str, Any]) -> str:
 
 def print_report(r: dict[str, Any], console) -> None:
     from rich.table import Table
+    from rich.text import Text
 
     console.print(machine_line(r["machine"]), highlight=False, markup=False)
     for title, header, rows in tables(r):
-        t = Table(title=title, title_justify="left")
+        # Text, not markup: cells hold "swarmrt[bench]", units "[s]" and error messages
+        t = Table(title=Text(title), title_justify="left")
         for h in header:
-            t.add_column(h, overflow="fold")
+            t.add_column(Text(h), overflow="fold")
         for row in rows:
-            t.add_row(*row)
+            t.add_row(*(Text(c) for c in row))
         console.print(t)
-    console.print(f"bench wall time: {r.get('bench_wall_s', 0):.0f} s", highlight=False)
+    console.print(f"bench wall time: {r.get('bench_wall_s', 0):.0f} s", highlight=False,
+                  markup=False)
 
 
 def markdown(r: dict[str, Any]) -> str:

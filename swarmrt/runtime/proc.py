@@ -93,26 +93,37 @@ def watch_parent(stop: threading.Event) -> None:
 
 def add_zenoh_args(p: argparse.ArgumentParser, default_mode: str = "client") -> None:
     """The Zenoh flags of every role (see :mod:`swarmrt.runtime.zconfig` for what they set)."""
-    p.add_argument("--zmode", choices=["client", "peer", "router"], default=default_mode)
-    p.add_argument("--connect", action="append", default=[], help="e.g. tcp/10.0.0.1:7447")
-    p.add_argument("--listen", action="append", default=[], help="e.g. tcp/127.0.0.1:7447")
-    p.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config as the base")
+    p.add_argument("--zmode", choices=["client", "peer", "router"], default=default_mode,
+                   help=f"Zenoh mode of this process (default {default_mode})")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to (repeatable), e.g. tcp/10.0.0.1:7447")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on (repeatable), e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--zenoh-config", type=Path, default=None, metavar="PATH",
+                   help="Zenoh JSON5 config file used as the base")
     p.add_argument("--connect-timeout", type=float, default=DEFAULT_CONNECT_TIMEOUT_S,
-                   help="seconds a client retries its endpoints before failing (0: at once)")
-    p.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS,
+                   metavar="S", help="seconds a client retries its endpoints before failing "
+                   f"(0: at once; default {DEFAULT_CONNECT_TIMEOUT_S:g})")
+    p.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS, metavar="MS",
                    help="transport lease: a peer that hears nothing from this process for this "
-                        "long drops its session (raise it on lossy links)")
+                        f"long drops its session (raise it on lossy links; default "
+                        f"{DEFAULT_LEASE_MS})")
     g = p.add_argument_group("closed swarm (mutual TLS, user/password, access control)")
     g.add_argument("--secure", type=Path, default=None, metavar="DIR",
                    help="certificates from `swarmrt certs DIR`: this process's by its role")
-    g.add_argument("--tls-ca", type=Path, default=None)
-    g.add_argument("--tls-cert", type=Path, default=None)
-    g.add_argument("--tls-key", type=Path, default=None)
-    g.add_argument("--user", default=None)
-    g.add_argument("--password-file", type=Path, default=None)
-    g.add_argument("--auth-dictionary", type=Path, default=None,
+    g.add_argument("--tls-ca", type=Path, default=None, metavar="PATH",
+                   help="CA certificate (PEM), instead of --secure")
+    g.add_argument("--tls-cert", type=Path, default=None, metavar="PATH",
+                   help="this process's certificate (PEM), instead of --secure")
+    g.add_argument("--tls-key", type=Path, default=None, metavar="PATH",
+                   help="this process's private key (PEM), instead of --secure")
+    g.add_argument("--user", default=None, metavar="NAME",
+                   help="Zenoh user/password authentication: the user name")
+    g.add_argument("--password-file", type=Path, default=None, metavar="PATH",
+                   help="file holding the password of --user")
+    g.add_argument("--auth-dictionary", type=Path, default=None, metavar="PATH",
                    help="router: file of user:password lines")
-    g.add_argument("--access-control", type=Path, default=None,
+    g.add_argument("--access-control", type=Path, default=None, metavar="PATH",
                    help="router: JSON5 access_control section (default with --secure: "
                         "DIR/access_control.json5)")
     # whose certificate --secure picks: "swarmrt agent" → the robot id, else the role's name
@@ -144,9 +155,26 @@ def zenoh_options(ns: argparse.Namespace) -> ZenohOptions:
     )
 
 
+class _ImportAction(argparse.Action):
+    """``--import MODULE``: an override appending to ``[agents] modules`` (kept in order with
+    the ``--set`` overrides)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        from swarmrt.topology import import_override
+
+        namespace.overrides = [*(namespace.overrides or []), import_override(str(values))]
+
+
 def add_common_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("topology", type=Path)
-    p.add_argument("--run-id", required=True)
-    p.add_argument("--set", dest="overrides", action="append", default=[])
-    p.add_argument("--fault", dest="faults", action="append", default=[])
+    """The arguments every role but the router takes: the scenario, the run, overrides."""
+    p.add_argument("topology", type=Path, metavar="TOPOLOGY",
+                   help="scenario file (TOML); the same on every host")
+    p.add_argument("--run-id", required=True, metavar="ID",
+                   help="run id (namespaces every key); the same for every process of the run")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a topology key (repeatable); the same on every host")
+    p.add_argument("--import", dest="overrides", action=_ImportAction, metavar="MODULE",
+                   help="import a module (or .py file) that registers agents (repeatable)")
+    p.add_argument("--fault", dest="faults", action="append", default=[], metavar="SPEC",
+                   help="a fault, 'KIND key=value …' (repeatable); the same on every host")
     add_zenoh_args(p)
