@@ -76,6 +76,9 @@ def metrics_table(summary: dict[str, Any], topology: Topology) -> Table:
         f" at {_num(ct, '.2f')} s; RMSE over t = 0…{until:g} s incl. t = 0"
         + (f"; {summary['real_time_factor']:.1f}× real time"
            if summary.get("real_time_factor") else "")
+        # the paper prints its RMSE without its run length: say what the ratio compares
+        + (f"\nours/paper: ours over t = 0…{until:g} s, the paper's over a run whose length it "
+           "does not print" if paper else "")
     )
     table.caption_justify = "left"
     return table
