@@ -248,8 +248,13 @@ def monitor_cmd(
         help="Zenoh JSON5 config file used as the base")] = None,
     idle_timeout: Annotated[float | None, typer.Option(
         help="Stop after this many seconds without a message")] = None,
+    wait: Annotated[float, typer.Option(
+        help="Seconds to wait for the router and the swarm to appear (the monitor may start "
+        "first)")] = 300.0,
 ) -> None:
-    """Watch a running swarm over Zenoh (subscriber only) and log it to Rerun."""
+    """Watch a running swarm over Zenoh (subscriber only) and log it to Rerun.
+
+    `swarmrt up` prints the run id and the endpoint to give here when it starts."""
     import threading
 
     from swarmrt.keys import check_run_id
@@ -266,6 +271,8 @@ def monitor_cmd(
         raise fail(f"--zmode {zmode!r}: use client or peer")
     if zenoh_config is not None and not zenoh_config.is_file():
         raise fail(f"--zenoh-config {zenoh_config}: file not found")
+    if wait < 0:
+        raise fail(f"--wait {wait:g}: must be ≥ 0 seconds")
     topo = load_or_exit(topology, set_, faults=fault) if topology is not None else None
     if parsed.kind == "save" and out is None:
         out = Path("runs") / f"monitor-{run_id}.rrd"
@@ -276,14 +283,21 @@ def monitor_cmd(
             run_id, parsed, topology=topo, connect=connect or (), zmode=zmode,
             zenoh_config=zenoh_config, out=out, every=every, queue_frames=queue, stop=stop,
             idle_timeout_s=idle_timeout, report=lambda s: err_console.print(s, highlight=False),
+            wait_s=wait,
         )
     except LookupError as exc:
         raise fail(str(exc), code=1) from None
-    except (RuntimeError, TimeoutError, OSError) as exc:
+    except TimeoutError as exc:
+        raise fail(str(exc), code=1) from None
+    except (RuntimeError, OSError) as exc:
         raise fail(f"--mode {mode}: {exc}") from None
     c = counters
+    span = ("" if c.first_tick is None else
+            f" (ticks {c.first_tick}…{c.last_tick}"
+            + (f"; attached at tick {c.first_tick}: earlier ticks were not seen"
+               if c.first_tick > 0 else "") + ")")
     console.print(
-        f"monitor {run_id}: {c.frames_logged} frames logged, {c.frames_dropped} dropped, "
+        f"monitor {run_id}: {c.frames_logged} frames logged{span}, {c.frames_dropped} dropped, "
         f"{c.frames_incomplete} incomplete, {c.events} events, {c.bad_messages} bad messages "
         f"(stopped by {c.stopped_by or 'error'})",
         highlight=False,
@@ -314,13 +328,14 @@ def up(
         "Zenoh endpoint to connect to (repeatable); default: a private router on a free "
         "loopback port"))] = None,
     listen: Annotated[list[str] | None, typer.Option(
-        help="Zenoh endpoint to listen on (repeatable)")] = None,
+        help="Another endpoint for the run's router to listen on (repeatable), e.g. "
+        "tcp/127.0.0.1:7447 (where a monitor or other hosts attach)")] = None,
     zenoh_config: Annotated[Path | None, typer.Option(
         help="Zenoh JSON5 config file used as the base")] = None,
     zmode: Annotated[str, typer.Option(help=(
         "client: every process talks through the run's router (default); peer: robots, plant "
-        "and supervisor exchange samples directly (found through the router) — faster for "
-        "small swarms, slower from ~16 robots (docs/benchmarks.md)"))] = "client",
+        "and supervisor exchange samples directly (found through the router); measured no "
+        "faster on a 2-core machine (docs/benchmarks.md)"))] = "client",
     start_timeout: Annotated[float, typer.Option(
         help="Seconds the plant waits for every robot at the start")] = 30.0,
     secure: Annotated[Path | None, typer.Option(
@@ -359,6 +374,12 @@ def up(
         raise fail(f"--zenoh-config {zenoh_config}: file not found")
     if zmode not in ("client", "peer"):
         raise fail(f"--zmode {zmode!r}: use client or peer")
+    if listen and (connect or zenoh_config is not None):
+        raise fail("--listen is for the run's own router: with --connect/--zenoh-config there "
+                   "is none (start `swarmrt router --listen …` yourself and --connect to it)")
+    if listen and secure is not None and any(not e.startswith("tls/") for e in listen):
+        raise fail(f"--listen {', '.join(listen)}: a closed swarm (--secure) listens on tls/ "
+                   "endpoints only, e.g. --listen tls/10.0.0.1:7447")
     if zmode == "peer" and (secure is not None or connect or zenoh_config is not None):
         raise fail("--zmode peer is for the run's own router: drop --secure/--connect/"
                    "--zenoh-config (peers would bypass the router's access control)")
@@ -386,8 +407,16 @@ def up(
     if monitor is not None:
         _monitor_mode(monitor, monitor_every)  # a bad mode is a one-line error before anything runs
     show = progress and sys.stderr.isatty()
+    def started(rid: str, endpoints: tuple[str, ...]) -> None:
+        where = endpoints[0] if endpoints else "tcp/127.0.0.1:7447"
+        console.print(f"up {topo.name}: run id {rid}, router {', '.join(endpoints) or where}, "
+                      f"run folder {run_dir}; watch it: swarmrt monitor --run-id {rid} "
+                      f"--connect {where}", highlight=False, soft_wrap=True)
+
+    console.print(f"up {topo.name}: starting the router, supervisor, plant and "
+                  f"{len(topo.robots)} robot processes …", highlight=False)
     with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
-        result = run_up(topo, topology, run_dir, opts,
+        result = run_up(topo, topology, run_dir, opts, on_start=started,
                         progress=(lambda t, total: update(t, total)) if show else None)
     if result.summary is not None:
         console.print(metrics_table(result.summary, topo))
@@ -678,13 +707,15 @@ def experiments(
 
 @app.command()
 def bench(
-    robots: Annotated[str, typer.Option(help="Robot counts, comma-separated")] = "4,16,64,128",
+    robots: Annotated[str | None, typer.Option(
+        help="Robot counts, comma-separated (default 4,16,64,128; with --quick 4)")] = None,
     json_out: Annotated[Path | None, typer.Option(
         "--json", help="Write the results as JSON here")] = None,
     markdown: Annotated[Path | None, typer.Option(
         help="Refresh the generated section of this Markdown file (docs/benchmarks.md)")] = None,
     quick: Annotated[bool, typer.Option(
-        help="Tiny durations and counts (a smoke test, not figures)")] = False,
+        help="Tiny durations, one 4-robot swarm (a smoke test of the plumbing, ~1 min; its "
+        "figures are not the benchmark's)")] = False,
     realtime_robots: Annotated[str | None, typer.Option(
         help="Robot counts of the real-time runs (default: those of --robots ≤ 64)")] = None,
     alternatives: Annotated[bool, typer.Option(
@@ -702,7 +733,7 @@ def bench(
     import json
 
     from swarmrt.bench.report import print_report, update_markdown
-    from swarmrt.bench.suite import PARTS, BenchConfig, run_bench
+    from swarmrt.bench.suite import PARTS, BenchConfig, default_robots, run_bench
 
     def counts(text: str, opt: str) -> list[int]:
         try:
@@ -717,7 +748,8 @@ def bench(
     parts = PARTS if only is None else frozenset(p.strip() for p in only.split(",") if p.strip())
     if not parts or not parts <= PARTS:
         raise fail(f"--only {only!r}: choose from {', '.join(sorted(PARTS))}")
-    cfg = BenchConfig(robots=counts(robots, "--robots"), realtime_robots=rt, quick=quick,
+    n = counts(robots, "--robots") if robots is not None else default_robots(quick)
+    cfg = BenchConfig(robots=n, realtime_robots=rt, quick=quick,
                       alternatives=alternatives, sim_targets=sim_targets, triangle=triangle,
                       workdir=keep, parts=parts)
     results = run_bench(

@@ -1476,6 +1476,8 @@ class MonitorCounters:
     late_messages: int = 0
     events: int = 0
     stopped_by: str = ""
+    first_tick: int | None = None  # the first tick logged: > 0 when attached to a running swarm
+    last_tick: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -1501,11 +1503,14 @@ def fetch_topology(session, run_id: str, timeout_s: float = 5.0) -> Topology:
                       "pass --topology FILE")
 
 
-def _zenoh_options(connect: Iterable[str], mode: str, config_file: Path | None) -> ZenohOptions:
-    from swarmrt.runtime.zconfig import ZenohOptions
+def _zenoh_options(connect: Iterable[str], mode: str, config_file: Path | None,
+                   connect_timeout_s: float | None = None) -> ZenohOptions:
+    from swarmrt.runtime.zconfig import DEFAULT_CONNECT_TIMEOUT_S, ZenohOptions
 
     return ZenohOptions(mode=mode, connect=tuple(connect) or (DEFAULT_ENDPOINT,),  # type: ignore[arg-type]
-                        config_file=config_file)
+                        config_file=config_file,
+                        connect_timeout_s=(DEFAULT_CONNECT_TIMEOUT_S if connect_timeout_s is None
+                                           else connect_timeout_s))
 
 
 def run_monitor(
@@ -1524,11 +1529,21 @@ def run_monitor(
     env: Mapping[str, str] | None = None,
     report: Callable[[str], None] | None = None,
     slow_s: float = 0.0,
+    wait_s: float = 300.0,
 ) -> MonitorCounters:
     """Attach to run ``run_id`` over Zenoh (subscriber only) and log it to Rerun until the run
     ends (its last tick is logged, or the supervisor publishes ``stop``), ``stop`` is set, or
     nothing arrived for ``idle_timeout_s``. ``slow_s``: extra seconds per logged frame (to test
-    the drop policy). Returns the counters, also logged as ``plots/monitor/dropped_frames``."""
+    the drop policy). Returns the counters, also logged as ``plots/monitor/dropped_frames``.
+
+    A monitor may start before the swarm: it retries its endpoints and asks for the topology
+    for up to ``wait_s`` seconds. It subscribes before it asks, so that a swarm starting
+    meanwhile is seen from its first tick. Processes come and go as ``process_up`` /
+    ``process_lost`` events from the run's liveliness tokens (with history: the processes
+    already up when the monitor attaches are logged too); a swarm joined mid-run is logged from
+    the tick the monitor first saw (``counters.first_tick``)."""
+    import zenoh
+
     from swarmrt.runtime.zconfig import open_session
 
     run = keys.check_run_id(run_id)
@@ -1557,14 +1572,24 @@ def run_monitor(
             logger.observe(skipped.popleft())
         logger.log_frame(f)
 
-    session = open_session(_zenoh_options(connect, zmode, zenoh_config))
+    zopts = _zenoh_options(connect, zmode, zenoh_config, connect_timeout_s=wait_s)
+    say(f"monitor: run {run} at {', '.join(zopts.connect)}: waiting for the swarm "
+        f"(up to {wait_s:g} s)")
+    try:
+        session = open_session(zopts)
+    except zenoh.ZError as exc:
+        raise TimeoutError(f"no Zenoh router at {', '.join(zopts.connect)} within {wait_s:g} s "
+                           f"({exc})") from None
     subs = []
     sink: Sink | None = None
+    asm: FrameAssembler | None = None
+    early: list[Any] = []  # samples that came before the topology did (replayed in order)
+    attach = threading.Lock()
+    clock_t = [0.0]
     try:
-        topo = topology or fetch_topology(session, run)
-        asm = FrameAssembler(topo.robot_ids, emit)
 
-        def on_sample(sample) -> None:
+        def handle(sample) -> None:
+            assert asm is not None
             key = str(sample.key_expr)
             last_msg[0] = time.monotonic()
             counters.messages += 1
@@ -1582,13 +1607,38 @@ def run_monitor(
                 if keys.robot_of(key) == m["id"]:
                     asm.estimate(m["id"], m["k"], m["z"])
             elif kind == "clock":
+                clock_t[0] = m["t"]
                 asm.clock(m["k"], m["t"], m["live"])
             elif kind in ("event", "stats"):
                 side.put((kind, m, key))
 
+        def on_sample(sample) -> None:
+            if asm is None:
+                with attach:
+                    if asm is None:
+                        early.append(sample)
+                        return
+            handle(sample)
+
+        def on_alive(sample) -> None:
+            what = "process_lost" if sample.kind == zenoh.SampleKind.DELETE else "process_up"
+            side.put(("alive", {"t": clock_t[0], "what": what, "robot":
+                                keys.last_chunk(str(sample.key_expr)), "detail": {}}, ""))
+
         # one subscriber (one callback thread) for the whole run: messages keep the order in
-        # which the router forwards them, so a tick's commands come before later clock ticks
+        # which the router forwards them, so a tick's commands come before later clock ticks.
+        # Declared before the topology is asked for: nothing of a swarm starting meanwhile is
+        # lost (what comes first is replayed once the topology is known)
         subs.append(session.declare_subscriber(keys.root(run) + "/**", on_sample))
+        topo = topology or fetch_topology(session, run, timeout_s=wait_s)
+        with attach:
+            asm = FrameAssembler(topo.robot_ids, emit)
+            for sample in early:
+                handle(sample)
+            early.clear()
+        # processes up when the monitor attached (history), then every change
+        subs.append(session.liveliness().declare_subscriber(keys.all_alive(run), on_alive,
+                                                            history=True))
         sink = open_sink(topo, mode, recording_id=run, out=out, env=env)
         say(sink.message)
         logger = RerunLogger(topo, sink.recording, every=every)
@@ -1602,6 +1652,11 @@ def run_monitor(
                 if kind == "stats":
                     logger.log_stats(m["id"], m["counters"])
                     continue
+                if kind == "event" and m["what"] in ("process_up", "process_lost"):
+                    continue  # the supervisor's view of the tokens this monitor reads itself
+                if kind == "alive" and m["what"] == "process_lost" and (
+                        ending_at is not None or counters.stopped_by):
+                    continue  # the processes ending with the run: not losses
                 if key != keys.control(run):
                     counters.events += 1
                     logger.log_event(m["t"], m["what"], m["robot"], m["detail"])
@@ -1617,11 +1672,16 @@ def run_monitor(
                 break
             if f is not None:
                 log(f)
+                if counters.first_tick is None:
+                    counters.first_tick = f.k
+                counters.last_tick = f.k
                 if slow_s:
                     time.sleep(slow_s)
                 if f.k >= topo.ticks:
                     counters.stopped_by = "last tick"
-                    break
+                    # the plant's run_end (and the last process events) follow the last tick
+                    ending_at = min(ending_at or math.inf, time.monotonic() + 1.0)
+                    continue
             else:
                 logger.flush_if_due()
             now = time.monotonic()
@@ -1631,7 +1691,7 @@ def run_monitor(
             if ending_at is not None and now >= ending_at:
                 asm.finish()
                 if frames.empty():
-                    counters.stopped_by = "supervisor stop"
+                    counters.stopped_by = counters.stopped_by or "supervisor stop"
                     break
             if idle_timeout_s is not None and now - last_msg[0] > idle_timeout_s:
                 asm.finish()

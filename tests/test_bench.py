@@ -131,3 +131,20 @@ def test_ctrl_c_stops_the_whole_bench(tmp_path):
         kill_all([p.pid for p in left])
     assert not left, f"processes outlived swarmrt bench: {[p.cmdline() for p in left]}"
     assert not (tmp_path / "bench.json").exists()
+
+
+def test_quick_bench_is_one_small_swarm_and_prints_only_what_ran(tmp_path):
+    """``--quick`` without ``--robots`` runs one 4-robot swarm (it ran 4/16/64/128 robots, 9.5 min
+    at load 80), and ``--only`` prints the tables of the parts it ran, no empty ones."""
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarmrt.cli", "bench", "--quick", "--only", "inprocess",
+         "--json", str(out)], capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(out.read_text())
+    assert r["config"]["robots"] == [4] and list(r["inprocess"]) == ["4"]
+    assert "in-process: 4 robots" in proc.stderr and "16 robots" not in proc.stderr
+    assert "Lockstep (swarmrt up) vs in-process simulator" in proc.stdout  # its in-process column
+    for absent in ("Real time at Ts", "Estimate latency", "Per-tick time vs N", "Targets on"):
+        assert absent not in proc.stdout, proc.stdout
+    assert "issue" not in proc.stdout.lower()

@@ -389,7 +389,8 @@ def test_swarmrt_monitor_watches_swarmrt_up(tmp_path, rerun_env):
         assert up.returncode == 0, up.stderr
         out, err = mon.communicate(timeout=60)
         assert mon.returncode == 0, err
-        assert "301 frames logged, 0 dropped" in out and "stopped by last tick" in out, out
+        assert "301 frames logged (ticks 0…300), 0 dropped" in out, out
+        assert "stopped by last tick" in out, out
     finally:
         for p in procs:
             if p.poll() is None:
@@ -514,3 +515,137 @@ def test_up_monitor_save_reads_back_and_changes_nothing(tmp_path, rerun_env):
     run_sim(topo, tmp_path / "sim")
     assert ((tmp_path / "up" / "timeseries.csv").read_bytes()
             == (tmp_path / "sim" / "timeseries.csv").read_bytes())
+
+
+GATE = '''
+import os
+import time
+
+from swarmrt.agents.follower import FollowerAgent
+
+
+class Gated(FollowerAgent):
+    """A follower that starts only once $SWARMRT_TEST_GATE exists: the plant's first tick waits
+    for it, so a monitor started meanwhile sees the run from its start."""
+
+    def __init__(self, robot, topology):
+        deadline = time.monotonic() + 120
+        while not os.path.exists(os.environ["SWARMRT_TEST_GATE"]) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        super().__init__(robot, topology)
+'''
+
+
+def test_monitor_attaches_to_a_default_up_from_what_it_prints(tmp_path, rerun_env):
+    """`swarmrt up` (its own router on a free port) prints its run id and endpoint at start;
+    `swarmrt monitor --run-id ID --connect ENDPOINT` with those logs every frame and every
+    event of the run, and `--listen` gives the router a second endpoint that works too."""
+    import re
+    import signal
+
+    from swarmrt.runtime.zconfig import free_port
+    from tests.proctools import run_processes
+
+    scn = tmp_path / "scn"
+    scn.mkdir()
+    (scn / "gate.py").write_text(GATE)
+    text = TRIANGLE.read_text().replace('id = "R3"', 'id = "R3"\nagent = "gate.py:Gated"', 1)
+    (scn / "t.toml").write_text(text)
+    gate = tmp_path / "gate"
+    extra = f"tcp/127.0.0.1:{free_port()}"
+    env = dict(rerun_env, RUST_LOG="error", SWARMRT_TEST_GATE=str(gate))
+    exe = [sys.executable, "-m", "swarmrt.cli"]
+    run_id = f"mon-attach-{os.getpid()}"
+    procs: list[subprocess.Popen] = []
+    try:
+        up = subprocess.Popen(
+            [*exe, "up", str(scn / "t.toml"), "--duration", "3", "--out", str(tmp_path / "up"),
+             "--run-id", run_id, "--listen", extra, "--no-progress"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)
+        procs.append(up)
+        line = ""
+        deadline = time.monotonic() + 60
+        while "swarmrt monitor" not in line and time.monotonic() < deadline:
+            line = up.stdout.readline()
+            assert line or up.poll() is None, up.stderr.read()
+        m = re.search(r"run id (\S+), router (tcp/127\.0\.0\.1:\d+), (\S+), run folder .*"
+                      r"swarmrt monitor --run-id (\S+) --connect (\S+)", line)
+        assert m, line
+        assert m.group(1) == m.group(4) == run_id and m.group(2) == m.group(5)
+        assert m.group(3) == extra  # --listen: the router's second endpoint
+        mons = []
+        for i, endpoint in enumerate((m.group(5), extra)):  # the printed one, and --listen's
+            mon = subprocess.Popen(
+                [*exe, "monitor", "--run-id", run_id, "--connect", endpoint,
+                 "--out", str(tmp_path / f"m{i}.rrd"), "--wait", "60"],
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                start_new_session=True)
+            procs.append(mon)
+            mons.append(mon)
+        for mon in mons:  # each has its recording open (it subscribed before that)
+            deadline = time.monotonic() + 60
+            err = ""
+            while "recording:" not in err and time.monotonic() < deadline:
+                err += mon.stderr.readline()
+                assert mon.poll() is None, err
+        gate.touch()
+        _, err_up = up.communicate(timeout=120)
+        assert up.returncode == 0, err_up
+        summary = json.loads((tmp_path / "up" / "summary.json").read_text())
+        for mon in mons:
+            out, err = mon.communicate(timeout=60)
+            assert mon.returncode == 0, err
+            assert "301 frames logged (ticks 0…300), 0 dropped, 0 incomplete" in out, out
+            # every event of the run: each process up (the supervisor's list) and the run's end
+            assert f", {len(summary['events']) + 1} events" in out, (out, summary["events"])
+    finally:
+        gate.touch()
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        alive = wait_gone([p.pid for p in procs], 10.0)
+        kill_all(alive)
+        kill_all([p.pid for p in run_processes(run_id)])
+    assert not alive and not run_processes(run_id)
+    topo = load_topology(scn / "t.toml", ["sim.duration=3"])
+    assert M.verify_recording(tmp_path / "m0.rrd", topo) == []
+
+
+def test_monitor_waits_for_a_swarm_that_starts_later(tmp_path, rerun_env):
+    """Started before anything listens, the monitor waits (it gave up after 5 s): it attaches
+    to a router started 6 s later and then to the swarm."""
+    import signal
+
+    from swarmrt.runtime.zconfig import free_port
+    from tests.proctools import run_processes
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    run_id = f"mon-wait-{os.getpid()}"
+    env = dict(rerun_env, RUST_LOG="error")
+    exe = [sys.executable, "-m", "swarmrt.cli"]
+    procs: list[subprocess.Popen] = []
+    try:
+        mon = subprocess.Popen(
+            [*exe, "monitor", "--run-id", run_id, "--connect", endpoint, "--out",
+             str(tmp_path / "m.rrd"), "--wait", "90"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)
+        procs.append(mon)
+        time.sleep(6.0)
+        assert mon.poll() is None, mon.communicate()
+        up = subprocess.run(
+            [*exe, "up", str(TRIANGLE), "--duration", "2", "--out", str(tmp_path / "up"),
+             "--run-id", run_id, "--listen", endpoint, "--no-progress"],
+            env=env, capture_output=True, text=True, timeout=120)
+        assert up.returncode == 0, up.stderr
+        out, err = mon.communicate(timeout=60)
+        assert mon.returncode == 0, err
+        assert "frames logged (ticks" in out and "stopped by last tick" in out, out
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        alive = wait_gone([p.pid for p in procs], 10.0)
+        kill_all(alive)
+    assert not alive and not run_processes(run_id)

@@ -5,8 +5,8 @@ JSON layout (N as a string key): ``machine``, ``config``, ``inprocess[N]`` and `
 RTF), ``realtime[N]`` (``deadline_miss_rate``, ``jitter_p50_ms``, ``jitter_p99_ms`` …),
 ``latency`` (``swarmrt_p50_us``, ``zenoh_p50_us``, ``overhead_ratio_p50`` …), ``transports``
 (latency and throughput per transport, or ``skipped`` with the reason), ``rss_mb_max`` (peak RSS
-of any robot process, MB), ``scaling`` (fitted exponents), ``targets`` (issue 7's, measured),
-optionally ``sim_targets``.
+of any robot process, MB), ``scaling`` (fitted exponents), ``targets`` (the benchmark's targets,
+measured), optionally ``sim_targets``.
 """
 
 from __future__ import annotations
@@ -176,11 +176,13 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
         out.append(("In-process targets", ["what", "wall", "CPU", "detail", "target"], rows))
     rows = [[t["target"], _f(t["measured"], ".4g"), "yes" if t["ok"] else "NO"]
             for t in r.get("targets", [])]
-    out.append(("Issue 7 targets on this run", ["target", "measured", "met"], rows))
+    out.append(("Targets on this run (docs/benchmarks.md)", ["target", "measured", "met"], rows))
     if r.get("errors"):
         out.append(("Runs that failed (their figures are missing above)", ["error"],
                     [[e] for e in r["errors"]]))
-    return out
+    # a part that did not run (--only, or no robot count for it) has no table; a table whose
+    # every figure is missing ("–") says nothing either
+    return [t for t in out if any(c not in ("–", "") for row in t[2] for c in row[1:])]
 
 
 def machine_line(m: dict[str, Any]) -> str:

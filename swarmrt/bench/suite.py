@@ -35,6 +35,7 @@ from swarmrt.bench.report import machine_info
 Log = Callable[[str], None]
 
 DEFAULT_ROBOTS = (4, 16, 64, 128)
+QUICK_ROBOTS = (4,)  # --quick without --robots: one small swarm (each count costs 3 `up` runs)
 REALTIME_MAX_ROBOTS = 64
 DT = 0.01
 PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency"})
@@ -45,7 +46,7 @@ PEER_MAX_N = 16  # lockstep is also run with --zmode peer up to this many robots
 class BenchConfig:
     """What to run. Durations are simulated seconds; ``quick`` shrinks everything (smoke test)."""
 
-    robots: list[int] = field(default_factory=lambda: list(DEFAULT_ROBOTS))
+    robots: list[int] = field(default_factory=lambda: list(DEFAULT_ROBOTS))  # see for_cli
     realtime_robots: list[int] | None = None  # default: the robot counts ≤ 64
     quick: bool = False
     alternatives: bool = True
@@ -287,8 +288,14 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     return out
 
 
+def default_robots(quick: bool) -> list[int]:
+    """The robot counts when none are given: a full run's, or ``--quick``'s single small swarm."""
+    return list(QUICK_ROBOTS if quick else DEFAULT_ROBOTS)
+
+
 def evaluate_targets(r: dict[str, Any]) -> list[dict[str, Any]]:
-    """Issue 7's targets against this run's figures (only those this run measured)."""
+    """The benchmark's targets (docs/benchmarks.md) against this run's figures (only those this
+    run measured)."""
     t: list[dict[str, Any]] = []
 
     def add(name: str, measured: float | None, limit: float, higher_is_better: bool) -> None:

@@ -110,6 +110,8 @@ class Launcher:
         self._clock_t = [0.0]  # sim time of the newest clock message (progress)
         self.show_progress = False  # run_up sets it: subscribe to the clock for a progress display
         self._bus: tuple[Any, list] | None = None  # this process's own session and subscribers
+        # where a `swarmrt monitor` attaches: the run's own router, else the given --connect
+        self.endpoints: tuple[str, ...] = tuple(opts.zenoh.connect)
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
 
     # -- spawning ------------------------------------------------------------------------------
@@ -164,7 +166,9 @@ class Launcher:
         if not z.connect and z.config_file is None and z.mode == "client":
             port = free_port()
             endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
-            args = ["--listen", endpoint]
+            # --listen: where else the run's router listens (other hosts, monitors)
+            args = [a for e in (endpoint, *z.listen) for a in ("--listen", e)]
+            self.endpoints = (endpoint, *z.listen)
             if secure is not None:
                 # mutual TLS on every link; the router admits only what this run's ACL allows
                 from swarmrt.runtime.acl import run_access_control, write_access_control
@@ -456,8 +460,10 @@ def run_up(
     run_dir: Path,
     opts: UpOptions | None = None,
     progress: Progress | None = None,
+    on_start: Callable[[str, tuple[str, ...]], None] | None = None,
 ) -> UpResult:
-    """Run ``topology`` as separate processes and wait for the summary."""
+    """Run ``topology`` as separate processes and wait for the summary. ``on_start(run_id,
+    endpoints)`` is called once every process is started (the endpoints a monitor attaches to)."""
     opts = opts or UpOptions()
     launcher = Launcher(topology, topology_path, run_dir, opts)
     launcher.show_progress = progress is not None
@@ -470,6 +476,8 @@ def run_up(
     error: str | None = None
     try:
         launcher.start()
+        if on_start is not None:
+            on_start(launcher.run_id, launcher.endpoints)
         error = launcher.watch(progress)
     except UpError as exc:
         error = str(exc)
