@@ -118,6 +118,16 @@ _BUILTINS_LOADED = False
 _IMPORTED: set[str] = set()  # agent modules imported (by name or resolved path)
 
 
+class AgentError(RuntimeError):
+    """An agent raised while its host stepped it; names the robot and the tick (the original
+    exception is ``__cause__``)."""
+
+    def __init__(self, robot: str, k: int, exc: BaseException):
+        self.robot, self.k = robot, k
+        where = "in initial_message" if k < 0 else f"at tick {k}"
+        super().__init__(f"robot {robot}'s agent raised {where}: {type(exc).__name__}: {exc}")
+
+
 class AgentLookupError(LookupError):
     """No agent of that name, or its file/class could not be loaded. ``fix`` says what to do."""
 

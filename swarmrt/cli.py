@@ -97,11 +97,62 @@ def load_or_exit(path: Path, overrides: list[str] | None = None, duration: float
                  faults: list[str] | None = None) -> Topology:
     ov = list(overrides or [])
     if duration is not None:
-        ov.append(f"sim.duration={duration!r}")
+        ov.append(duration_override(duration))
     try:
         return load_topology(path, ov, faults or (), agents=True)
     except TopologyError as exc:
-        raise fail(str(exc)) from None
+        msg = str(exc)
+        if duration is not None:  # the user typed --duration, not --set
+            msg = msg.replace(f"--set {duration_override(duration)}", f"--duration {duration:g}")
+        raise fail(msg) from None
+
+
+#: what a run writes into its folder (``--force`` removes exactly these before a new run)
+RUN_FILES = ("summary.json", "timeseries.csv", "run.json", "topology.toml", "report.md",
+             "monitor.rrd", "access_control.json5")
+RUN_FOLDERS = ("figures", "logs")
+
+OutOpt = Annotated[Path | None, typer.Option(
+    help="Run folder (default runs/<timestamp>-<name>/); refused if it holds a run, see --force")]
+ForceOpt = Annotated[bool, typer.Option(
+    "--force", help="Reuse an --out folder that holds a run: its files are removed first")]
+
+
+def prepare_out(out: Path | None, topo: Topology, force: bool) -> Path:
+    """The run folder: ``out`` (created), or a new ``runs/<timestamp>-<name>/``. One-line errors
+    for a file, a folder that cannot be created, or one holding a run (unless ``force``, which
+    removes that run's files — and only those — so no stale figure is left)."""
+    import shutil
+
+    from swarmrt.run import default_run_dir
+
+    if out is None:
+        return default_run_dir(topo)
+    if out.exists() and not out.is_dir():
+        raise fail(f"--out {out}: is a file, not a folder — fix: give a folder")
+    held = [n for n in (*RUN_FILES, *RUN_FOLDERS) if (out / n).exists()]
+    if held and not force:
+        raise fail(f"--out {out}: holds a run already ({', '.join(held)}) — fix: give a new "
+                   "folder, or --force to replace that run")
+    try:
+        for n in held:
+            if (out / n).is_dir():
+                shutil.rmtree(out / n)
+            else:
+                (out / n).unlink()
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".swarmrt-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise fail(f"--out {out}: cannot write there ({exc.strerror or exc}) — fix: give a "
+                   "folder you can write to") from None
+    return out
+
+
+def duration_override(duration: float) -> str:
+    """``--duration S`` as the ``--set`` override it is (what child processes are given)."""
+    return f"sim.duration={duration!r}"
 
 
 FaultOpt = Annotated[
@@ -154,8 +205,7 @@ def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None,
 def sim(
     topology: TopologyArg,
     duration: Annotated[float | None, typer.Option(help="Override sim.duration [s]")] = None,
-    out: Annotated[Path | None, typer.Option(
-        help="Run folder (default runs/<timestamp>-<name>/)")] = None,
+    out: OutOpt = None,
     set_: SetOpt = None,
     fault: FaultOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
@@ -163,12 +213,14 @@ def sim(
     monitor: MonitorOpt = None,
     monitor_every: MonitorEveryOpt = 1,
     import_: ImportOpt = None,
+    force: ForceOpt = False,
 ) -> None:
     """Run the scenario in one process (the reference for every other runtime)."""
+    import traceback
     from contextlib import ExitStack
 
+    from swarmrt.agent import AgentError
     from swarmrt.console import metrics_table, sim_progress
-    from swarmrt.run import default_run_dir
     from swarmrt.sim import run_sim
 
     topo = load_or_exit(topology, with_imports(set_, import_), duration, fault)
@@ -180,7 +232,7 @@ def sim(
         raise fail(f"{crash[0].kind} faults stop and restart robot processes; "
                    "run them with `swarmrt up`")
     mode = _monitor_mode(monitor, monitor_every)
-    run_dir = out or default_run_dir(topo)
+    run_dir = prepare_out(out, topo, force)
     started = time.perf_counter()
     show = progress and sys.stderr.isatty()
     with ExitStack() as stack:
@@ -200,14 +252,35 @@ def sim(
                 if time.perf_counter() - started > 1.0:
                     update(k, ticks)
 
-            result = run_sim(topo, run_dir, topology_path=topology, progress=progress_cb,
-                             base_dir=topology.parent, on_tick=on_tick)
+            try:
+                result = run_sim(topo, run_dir, topology_path=topology, progress=progress_cb,
+                                 base_dir=topology.parent, on_tick=on_tick)
+            except AgentError as exc:
+                log = run_dir / "logs" / f"{exc.robot}.log"
+                log.parent.mkdir(parents=True, exist_ok=True)
+                log.write_text("".join(traceback.format_exception(exc.__cause__)),
+                               encoding="utf-8")
+                raise fail(f"{exc} — its traceback: {log}", code=1) from None
+            except KeyboardInterrupt:
+                interrupted = _summarize_interrupted(run_dir, time.perf_counter() - started)
+                console.print(metrics_table(interrupted, topo))
+                console.print(f"run folder: {run_dir}", highlight=False)
+                raise fail(f"interrupted at t = {interrupted['recorded_until_s']:g} s of "
+                           f"{topo.sim.duration:g} s; the summary is of what was recorded",
+                           code=130) from None
     console.print(metrics_table(result.summary, topo))
     if topo.faults:
         console.print(fault_line(result.summary), highlight=False)
     console.print(f"run folder: {result.run_dir}", highlight=False)
     if report_:
         write_report(result.run_dir, topo)
+
+
+def _summarize_interrupted(run_dir: Path, wall_s: float) -> dict:
+    """The summary of a ``sim`` stopped by Ctrl-C, from its record (``"complete": false``)."""
+    from swarmrt.run import summarize_run
+
+    return summarize_run(run_dir, force=True, wall_time_s=wall_s)
 
 
 def fault_line(summary: dict) -> str:
@@ -318,8 +391,7 @@ JobsOpt = Annotated[
 def up(
     topology: TopologyArg,
     duration: Annotated[float | None, typer.Option(help="Override sim.duration [s]")] = None,
-    out: Annotated[Path | None, typer.Option(
-        help="Run folder (default runs/<timestamp>-<name>/)")] = None,
+    out: OutOpt = None,
     set_: SetOpt = None,
     clock: ClockOpt = "lockstep",
     run_id: Annotated[str | None, typer.Option(
@@ -349,21 +421,21 @@ def up(
     monitor_every: Annotated[int, typer.Option(help="Monitor: log every n-th tick")] = 1,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
     import_: ImportOpt = None,
+    force: ForceOpt = False,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
     from swarmrt.console import metrics_table, sim_progress
     from swarmrt.keys import check_run_id
-    from swarmrt.run import default_run_dir
     from swarmrt.runtime.up import UpOptions, run_up
     from swarmrt.runtime.zconfig import ZenohOptions
 
     if clock not in ("lockstep", "realtime"):
         raise fail(f"--clock {clock!r}: use lockstep or realtime")
     overrides = with_imports(set_, import_)
+    topo = load_or_exit(topology, overrides, duration, fault)
     if duration is not None:
-        overrides.append(f"sim.duration={duration!r}")
-    topo = load_or_exit(topology, overrides, faults=fault)
+        overrides.append(duration_override(duration))
     warn_faults(topo)
     if run_id is not None:
         try:
@@ -390,7 +462,9 @@ def up(
                        "(for several machines, start the roles one by one, see the README)")
         if monitor is not None:
             raise fail("--monitor does not speak TLS yet: run a closed swarm without it")
-    run_dir = out or default_run_dir(topo)
+    if monitor is not None:
+        _monitor_mode(monitor, monitor_every)  # a bad mode is a one-line error before anything runs
+    run_dir = prepare_out(out, topo, force)
     opts = UpOptions(
         secure_dir=secure,
         clock=clock,
@@ -404,8 +478,6 @@ def up(
         monitor=monitor,
         monitor_every=monitor_every,
     )
-    if monitor is not None:
-        _monitor_mode(monitor, monitor_every)  # a bad mode is a one-line error before anything runs
     show = progress and sys.stderr.isatty()
     def started(rid: str, endpoints: tuple[str, ...]) -> None:
         where = endpoints[0] if endpoints else "tcp/127.0.0.1:7447"

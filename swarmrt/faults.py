@@ -517,8 +517,14 @@ def _fault_error(exc: ValidationError, model: type[_Fault], where: str) -> Fault
     if kind == "finite_number":
         return FaultError(where, f"{key} must be a finite number", "give a finite value")
     msg = _one_line(err["msg"]).removeprefix("Value error, ").rstrip(".")
-    if kind in ("float_parsing", "float_type", "bool_parsing", "bool_type", "string_type"):
-        return FaultError(where, f"{key}: {msg}{got_s}", "")
+    from swarmrt.topology import _EXPECTED  # the same words as the topology's errors
+
+    if kind in _EXPECTED:
+        expected = _EXPECTED[kind]
+        example = {"a number": f"{key}=0.3", "an integer": f"{key}=2",
+                   "true or false": f"{key}=true"}.get(expected, "")
+        return FaultError(where, f"{key} must be {expected}{got_s}",
+                          f"write it without quotes, e.g. {example}" if example else "")
     prefix = f"{key}: " if key else ""
     return FaultError(where, prefix + msg, "")
 

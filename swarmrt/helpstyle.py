@@ -1,4 +1,5 @@
-"""``--help`` in the usual command-line style, whatever typer version renders it.
+"""``--help`` and bad-value errors in the usual command-line style, whatever typer version
+renders them.
 
 Recent typer (≥ 0.2x, with its own copy of click) labels options with Python type names —
 ``--report <bool>``, ``--set <list[str]>``, ``--duration <float>`` — and required arguments as
@@ -6,6 +7,10 @@ Recent typer (≥ 0.2x, with its own copy of click) labels options with Python t
 ``TOPOLOGY`` in the usage line, ``FLOAT`` / ``INTEGER`` / ``TEXT`` / ``PATH`` (or the choices)
 after an option that takes a value, and nothing after a flag. ``tests/test_help.py`` renders every
 command's help and fails on a Python type name, so a typer upgrade that changes these hooks shows.
+
+The same typer converts option values with pydantic and prints its wording ("Input should be a
+valid number, unable to parse string as a number"); :class:`ConventionalCommand` says
+``'abc' is not a number`` instead.
 """
 
 from __future__ import annotations
@@ -54,6 +59,27 @@ def _restyle(param: Any) -> None:
         param._usage_display_name = types.MethodType(lambda self: usage, param)
 
 
+#: pydantic's error types → what the value is not
+_NOT = {"float_parsing": "a number", "float_type": "a number", "int_parsing": "a whole number",
+        "int_from_float": "a whole number", "int_type": "a whole number",
+        "bool_parsing": "true or false", "finite_number": "a finite number"}
+
+
+def plain_value_error(exc: typer.BadParameter) -> typer.BadParameter:
+    """``exc`` with pydantic's wording replaced (when its cause is a pydantic error we know)."""
+    cause = exc.__cause__
+    errors = getattr(cause, "errors", None)
+    if callable(errors):
+        try:
+            err = errors()[0]
+        except (IndexError, TypeError):
+            return exc
+        word = _NOT.get(err.get("type", ""))
+        if word is not None:
+            exc.message = f"{err.get('input')!r} is not {word}"
+    return exc
+
+
 class ConventionalCommand(typer.core.TyperCommand):
     """A typer command whose parameters render in the usual style (see the module doc)."""
 
@@ -62,6 +88,12 @@ class ConventionalCommand(typer.core.TyperCommand):
         for p in params:
             _restyle(p)
         return params
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except typer.BadParameter as exc:
+            raise plain_value_error(exc) from exc.__cause__
 
 
 class ConventionalGroup(typer.core.TyperGroup):

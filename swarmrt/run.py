@@ -103,7 +103,8 @@ def write_run_start(
     })
 
 
-def summarize_run(run_dir: str | Path, *, force: bool = False) -> dict[str, Any]:
+def summarize_run(run_dir: str | Path, *, force: bool = False,
+                  wall_time_s: float | None = None) -> dict[str, Any]:
     """Rebuild ``summary.json`` of ``run_dir`` from its ``timeseries.csv`` and write it.
 
     The summary holds the metrics of what was recorded (a killed run's last, partial line is
@@ -134,7 +135,7 @@ def summarize_run(run_dir: str | Path, *, force: bool = False) -> dict[str, Any]
     complete = len(ts["t"]) == topology.ticks + 1
     extra = {"rebuilt": True, "run_id": info.get("run_id")}
     summary = build_summary(run_dir, topology, None, mode=info.get("mode", "unknown"),
-                            clock=info.get("clock", "unknown"), wall_time_s=None,
+                            clock=info.get("clock", "unknown"), wall_time_s=wall_time_s,
                             complete=complete, extra=extra)
     summary["topology"] = info.get("topology")
     write_json_atomic(run_dir / SUMMARY, summary)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from swarmrt.agent import Output, make_agent
+from swarmrt.agent import AgentError, Output, make_agent
 from swarmrt.control.graph import out_neighbours
 from swarmrt.control.kinematics import Pose
 from swarmrt.faults import PROCESS_KINDS
@@ -85,7 +85,10 @@ def run_sim(
     t0 = time.perf_counter()
     try:
         for rid in ids:
-            msg = nodes[rid].agent.initial_message(plant.poses[rid])
+            try:
+                msg = nodes[rid].agent.initial_message(plant.poses[rid])
+            except Exception as exc:  # the user's agent: name it (up names it too)
+                raise AgentError(rid, -1, exc) from exc
             for dst in outs[rid]:
                 nodes[dst].receive(rid, -1, msg)
         every = max(1, ticks // 200)
@@ -94,7 +97,10 @@ def run_sim(
             plant.disturb(k)
             step_out: dict[str, Output] = {}
             for rid in ids:
-                step_out[rid] = nodes[rid].step(k, t, plant.poses[rid])
+                try:
+                    step_out[rid] = nodes[rid].step(k, t, plant.poses[rid])
+                except Exception as exc:
+                    raise AgentError(rid, k, exc) from exc
             recorder.write(k, plant.poses, step_out)
             if on_tick is not None:
                 on_tick(k, t, plant.poses, step_out)

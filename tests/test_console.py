@@ -114,3 +114,70 @@ def test_ctrl_c_during_up_reports_what_ran(tmp_path):
     assert f"RMSE over t = 0…{until} s" in out, out
     m = re.search(r"([0-9.]+)× real time", out)
     assert m and float(m.group(1)) == pytest.approx(s["real_time_factor"], abs=0.051), out
+
+
+def test_an_agent_that_raises_in_sim_is_named(tmp_path):
+    (tmp_path / "broken.py").write_text(
+        "from swarmrt.agents.follower import FollowerAgent\n\n\n"
+        "class Broken(FollowerAgent):\n"
+        "    def step(self, obs):\n"
+        "        if obs.k == 50:\n"
+        "            raise RuntimeError('broken agent at tick 50')\n"
+        "        return super().step(obs)\n")
+    text = TRIANGLE.read_text().replace('id = "R2"', 'id = "R2"\nagent = "broken.py:Broken"', 1)
+    (tmp_path / "t.toml").write_text(text)
+    res = CliRunner().invoke(app, ["sim", str(tmp_path / "t.toml"), "--duration", "2", "--out",
+                                   str(tmp_path / "run"), "--no-progress"])
+    assert res.exit_code == 1
+    assert ("robot R2's agent raised at tick 50: RuntimeError: broken agent at tick 50"
+            in res.output), res.output
+    assert "Traceback" not in res.output
+    log = (tmp_path / "run" / "logs" / "R2.log").read_text()
+    assert "Traceback" in log and "broken agent at tick 50" in log
+
+
+@pytest.mark.parametrize("what", ["file", "unwritable", "holds a run"])
+def test_a_bad_out_folder_is_one_line(tmp_path, what):
+    out = {"file": tmp_path / "f.txt", "unwritable": Path("/proc/swarmrt-x"),
+           "holds a run": tmp_path / "old"}[what]
+    if what == "file":
+        out.write_text("x")
+    if what == "holds a run":
+        out.mkdir()
+        (out / "summary.json").write_text("{}")
+        (out / "figures").mkdir()
+        (out / "figures" / "stale.png").write_bytes(b"")
+    res = CliRunner().invoke(app, ["sim", str(TRIANGLE), "--duration", "0.2", "--out", str(out),
+                                   "--no-progress"])
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+    assert res.output.startswith(f"error: --out {out}: ")
+    if what == "holds a run":
+        assert "--force" in res.output
+        res = CliRunner().invoke(app, ["sim", str(TRIANGLE), "--duration", "0.2", "--out",
+                                       str(out), "--no-progress", "--force"])
+        assert res.exit_code == 0, res.output
+        assert not (out / "figures").exists()  # no stale figure of the run replaced
+        assert json.loads((out / "summary.json").read_text())["complete"] is True
+
+
+def test_ctrl_c_during_sim_writes_the_summary_of_what_ran(tmp_path):
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "swarmrt.cli", "sim", str(TRIANGLE), "--out", str(tmp_path),
+         "--duration", "3000", "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        ts = tmp_path / "timeseries.csv"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (ts.exists() and ts.stat().st_size > 200_000):
+            time.sleep(0.1)
+        sim.send_signal(signal.SIGINT)
+        out, err = sim.communicate(timeout=60)
+    finally:
+        if sim.poll() is None:
+            os.killpg(sim.pid, signal.SIGKILL)
+            sim.wait()
+    assert sim.returncode == 130, err
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["complete"] is False and 0 < s["recorded_until_s"] < 3000
+    assert f"{s['recorded_until_s']:g} of 3000 s (incomplete)" in out, out
+    assert "interrupted at t = " in err and "Traceback" not in err, err

@@ -94,7 +94,7 @@ def test_toml_fault_tables_and_errors_name_the_line(tmp_path):
 @pytest.mark.parametrize("bad,needle", [
     ("delay mss=100", "unknown key 'mss'"),
     ("delay ms=-1", "ms must be >= 0"),
-    ("delay ms=abc", "valid number"),
+    ("delay ms=abc", "ms must be a number"),
     ("delay ms", "is not key=value"),
     ("foo x=1", "unknown fault kind 'foo'"),
     ("loss", "needs rate"),
