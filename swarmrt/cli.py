@@ -568,6 +568,23 @@ def certs(
                   f"(run {run_id or 'any'})", highlight=False, markup=False)
 
 
+def _run_role(main_fn, args: list[str]) -> int:
+    """A role's own ``main``; a Zenoh session that cannot open (no router at ``--connect``) is a
+    one-line error, not a traceback."""
+    import re
+
+    import zenoh
+
+    try:
+        return main_fn(args)
+    except zenoh.ZError as exc:
+        endpoints = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--connect"]
+        why = re.sub(r"\s+at \S+\.rs:\d+\.?\s*$", "", str(exc)).strip()
+        raise fail(f"Zenoh: {why} — fix: start the router first (swarmrt router --listen "
+                   f"{endpoints[0] if endpoints else 'tcp/127.0.0.1:7447'}), check --connect, or "
+                   "wait longer with --connect-timeout S", code=1) from None
+
+
 _PASSTHROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": []}
 
 
@@ -576,7 +593,7 @@ def agent(ctx: typer.Context) -> None:
     """One robot's process: `swarmrt agent TOPOLOGY --robot ID --run-id RUN` (--help for all)."""
     from swarmrt.runtime.robot import main as robot_main
 
-    raise typer.Exit(robot_main(list(ctx.args)))
+    raise typer.Exit(_run_role(robot_main, list(ctx.args)))
 
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)
@@ -584,7 +601,7 @@ def plant(ctx: typer.Context) -> None:
     """The plant process: `swarmrt plant TOPOLOGY --run-id RUN --run-dir DIR` (--help for all)."""
     from swarmrt.runtime.plant import main as plant_main
 
-    raise typer.Exit(plant_main(list(ctx.args)))
+    raise typer.Exit(_run_role(plant_main, list(ctx.args)))
 
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)
@@ -592,7 +609,7 @@ def supervisor(ctx: typer.Context) -> None:
     """The supervisor: `swarmrt supervisor TOPOLOGY --run-id RUN --run-dir DIR` (--help for all)."""
     from swarmrt.runtime.supervisor import main as supervisor_main
 
-    raise typer.Exit(supervisor_main(list(ctx.args)))
+    raise typer.Exit(_run_role(supervisor_main, list(ctx.args)))
 
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)
@@ -600,7 +617,7 @@ def router(ctx: typer.Context) -> None:
     """A Zenoh router: `swarmrt router --listen tcp/127.0.0.1:7447` (--help for all)."""
     from swarmrt.runtime.router import main as router_main
 
-    raise typer.Exit(router_main(list(ctx.args)))
+    raise typer.Exit(_run_role(router_main, list(ctx.args)))
 
 
 def write_report(run_dir: Path, topology: Topology | None = None) -> Path:
@@ -652,7 +669,9 @@ def summarize(
     span = f"t = 0 … {until:g} s" if until is not None else "no tick"
     console.print(
         f"{run_dir / 'summary.json'}: rebuilt from {s['recorded_ticks']} recorded ticks ({span} "
-        f"of {s['duration_s']:g} s), complete: {str(s['complete']).lower()}",
+        f"of {s['duration_s']:g} s), complete: {str(s['complete']).lower()}"
+        + (f"; kept from the run's own summary: {', '.join(s['kept_from_run_summary'])}"
+           if s.get("kept_from_run_summary") else ""),
         highlight=False, markup=False,
     )
 

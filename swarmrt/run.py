@@ -109,17 +109,27 @@ def summarize_run(run_dir: str | Path, *, force: bool = False,
 
     The summary holds the metrics of what was recorded (a killed run's last, partial line is
     dropped), ``"complete"`` = every tick of the run was recorded, ``"rebuilt": true`` and
-    ``"recorded_until_s"``. Per-process counters are not in the record and are absent. An
-    existing ``summary.json`` (written by the run itself) is kept unless ``force``.
+    ``"recorded_until_s"``. Per-process counters are not in the record: absent, unless ``force``
+    replaces a ``summary.json`` the run wrote (kept otherwise), whose entries the record cannot
+    give (faults, events, processes, wall time …) are carried over and listed in
+    ``"kept_from_run_summary"``.
     """
     from swarmrt.topology import load_topology
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: no such run folder")
-    if (run_dir / SUMMARY).exists() and not force:
-        raise RunFolderError(f"{run_dir / SUMMARY} exists (the run wrote it); "
-                             "--force rebuilds it from the record")
+    previous: dict[str, Any] = {}
+    if (run_dir / SUMMARY).exists():
+        if not force:
+            raise RunFolderError(f"{run_dir / SUMMARY} exists (the run wrote it); "
+                                 "--force rebuilds it from the record")
+        try:
+            previous = json.loads((run_dir / SUMMARY).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            previous = {}  # unreadable: rebuilt from the record alone
+        if not isinstance(previous, dict):
+            previous = {}
     ts_path, topo_path = run_dir / TIMESERIES, run_dir / TOPOLOGY_COPY
     if not topo_path.exists():
         raise RunFolderError(f"{topo_path} is missing (a run of an older swarmrt, or not a run "
@@ -134,10 +144,18 @@ def summarize_run(run_dir: str | Path, *, force: bool = False,
     ts = load_timeseries(ts_path)
     complete = len(ts["t"]) == topology.ticks + 1
     extra = {"rebuilt": True, "run_id": info.get("run_id")}
+    if wall_time_s is None and isinstance(previous.get("wall_time_s"), int | float):
+        wall_time_s = previous["wall_time_s"]
     summary = build_summary(run_dir, topology, None, mode=info.get("mode", "unknown"),
                             clock=info.get("clock", "unknown"), wall_time_s=wall_time_s,
                             complete=complete, extra=extra)
     summary["topology"] = info.get("topology")
+    # what the record does not hold (faults, events, processes, real-time figures) is kept from
+    # the summary the run wrote, and listed
+    kept = [k for k in previous if k not in summary]
+    summary.update({k: previous[k] for k in kept})
+    if previous:
+        summary["kept_from_run_summary"] = kept
     write_json_atomic(run_dir / SUMMARY, summary)
     return summary
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from swarmrt.run import summarize_run
 from swarmrt.runtime.up import UpOptions, run_up
 from swarmrt.runtime.zconfig import free_port
 from swarmrt.topology import load_topology
@@ -114,6 +115,11 @@ def test_hand_composed_swarm_equals_up(tmp_path, roles):
         assert rc == 0, f"{name} exited with {rc}:\n{roles.log(name)}"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is True and summary["real_time_factor"] > 0
+    # the folder says what ran (the supervisor writes what `up` would): summarize rebuilds it
+    info = json.loads((out / "run.json").read_text())
+    assert info["run_id"] == run_id and info["clock"] == "lockstep"
+    rebuilt = summarize_run(out, force=True)
+    assert rebuilt["complete"] is True and rebuilt["recorded_ticks"] == summary["recorded_ticks"]
 
     ov = f"sim.duration={DURATION}"
     topo = load_topology(TRIANGLE, [ov])

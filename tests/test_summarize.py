@@ -57,6 +57,10 @@ def test_summarize_a_cut_record(tmp_path):
     assert again["complete"] is True and again["rebuilt"] is True
     for key in ("robots", "E_final", "E_max", "convergence_time_s", "recorded_ticks"):
         assert again[key] == full[key], key
+    # what the record cannot give is kept from the run's summary, and said
+    for key in ("faults", "wall_time_s", "real_time_factor"):
+        assert again[key] == full[key], key
+    assert "faults" in again["kept_from_run_summary"]
     # a killed run: 120 complete rows and half of the next one
     ts = tmp_path / "timeseries.csv"
     lines = ts.read_text().split("\n")

@@ -441,9 +441,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="swarmrt plant",
                                 description="Run the simulated plant on Zenoh.")
     add_common_args(p)
-    p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
-    p.add_argument("--start-timeout", type=float, default=30.0)
+    p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
+                   help="run folder: timeseries.csv is written here")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="the run's clock; the same for every role (default lockstep)")
+    p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
+                   help="seconds to wait for every robot and the supervisor (default 30)")
     ns = p.parse_args(argv)
     stop = threading.Event()
     install_stop_handlers(stop)

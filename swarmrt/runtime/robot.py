@@ -347,8 +347,9 @@ class RobotProcess:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="swarmrt agent", description="Run one robot's agent on Zenoh.")
     add_common_args(p)
-    p.add_argument("--robot", required=True)
-    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--robot", required=True, metavar="ID", help="the robot this process runs")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="the run's clock; the same for every role (default lockstep)")
     p.add_argument("--rejoin", action="store_true",
                    help="restarted mid-run: initialise the estimate from the neighbours")
     p.add_argument("--standby", action="store_true",

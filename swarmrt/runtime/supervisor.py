@@ -28,7 +28,7 @@ from swarmrt.chaos import crash_schedule
 from swarmrt.linkfault import FaultyLinks, fault_summary, sum_link_counters
 from swarmrt.messages import BadMessage
 from swarmrt.recorder import TIMESERIES
-from swarmrt.run import SUMMARY, build_summary, write_json_atomic
+from swarmrt.run import RUN_INFO, SUMMARY, build_summary, write_json_atomic, write_run_start
 from swarmrt.runtime.proc import add_common_args, install_stop_handlers, watch_parent, zenoh_options
 from swarmrt.runtime.zconfig import (
     ZenohOptions,
@@ -285,13 +285,18 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="swarmrt supervisor",
                                 description="Supervise a swarm run on Zenoh.")
     add_common_args(p)
-    p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
+                   help="run folder: summary.json (and, with the plant, timeseries.csv)")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="the run's clock; the same for every role (default lockstep)")
     ns = p.parse_args(argv)
     stop = threading.Event()
     install_stop_handlers(stop)
     watch_parent(stop)
     topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
+    if not (ns.run_dir / RUN_INFO).exists():  # started by hand, not by `swarmrt up`: for summarize
+        write_run_start(ns.run_dir, topo, ns.topology, mode="up", clock=ns.clock,
+                        overrides=ns.overrides, run_id=ns.run_id)
     proc = SupervisorProcess(topo, ns.topology, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
                              stop)
     return proc.run()
