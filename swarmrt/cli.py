@@ -537,12 +537,19 @@ def certs(
         help="DNS name or IP address the router is reached by (repeatable), e.g. router",
     )] = None,
     days: Annotated[int, typer.Option(help="Validity of the certificates [days]")] = 365,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace a CA already in OUT (what it signed stops being trusted)",
+    )] = False,
 ) -> None:
     """Make a closed swarm's certificates (mutual TLS) and access control.
 
     OUT/ca.pem, OUT/<name>.pem + .key per process, OUT/access_control.json5 (only robots publish
-    on their own keys)."""
-    from swarmrt.certs import check_names, write_certs
+    on their own keys). OUT holds private keys: it gets a .gitignore of its own."""
+    from swarmrt.certs import CA_CERT, CA_KEY, check_names, write_certs
+
+    if ((out / CA_CERT).exists() or (out / CA_KEY).exists()) and not force:
+        raise fail(f"{out}: holds a CA already ({CA_CERT}) — fix: another folder, or --force to "
+                   "replace it (every certificate it signed stops being trusted)")
     from swarmrt.keys import check_run_id
     from swarmrt.runtime.acl import access_control, run_access_control, write_access_control
     from swarmrt.runtime.zconfig import ACL_FILE
@@ -563,6 +570,8 @@ def certs(
     except ValueError as exc:
         raise fail(str(exc)) from None
     acl = write_access_control(out / ACL_FILE, section)
+    # private keys: never committed by accident, wherever the folder is
+    (out / ".gitignore").write_text("# private keys (swarmrt certs)\n*\n", encoding="utf-8")
     console.print(f"{written.out}: CA {written.ca.name}, certificates and keys of "
                   f"{', '.join(written.names)}; access control {acl.name} "
                   f"(run {run_id or 'any'})", highlight=False, markup=False)

@@ -258,3 +258,20 @@ def test_every_listening_socket_is_loopback(tmp_path):
             if up.poll() is None:
                 up.kill()
     assert wait_gone(procs, 5.0) == []
+
+
+def test_certs_refuses_to_replace_a_ca_and_ignores_its_keys(tmp_path):
+    from typer.testing import CliRunner
+
+    from swarmrt.cli import app
+
+    out = tmp_path / "certs"
+    first = CliRunner().invoke(app, ["certs", str(out), "--robots", "R0,R1"])
+    assert first.exit_code == 0, first.output
+    assert (out / ".gitignore").read_text().splitlines()[-1] == "*"  # keys never committed
+    ca = (out / "ca.pem").read_bytes()
+    again = CliRunner().invoke(app, ["certs", str(out), "--robots", "R0,R1"])
+    assert again.exit_code == 2 and "holds a CA already" in again.output
+    assert (out / "ca.pem").read_bytes() == ca
+    forced = CliRunner().invoke(app, ["certs", str(out), "--robots", "R0,R1", "--force"])
+    assert forced.exit_code == 0 and (out / "ca.pem").read_bytes() != ca
