@@ -125,6 +125,7 @@ TIMELINE = "sim_time"
 TICK_TIMELINE = "tick"
 MONITOR_RRD = "monitor.rrd"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+CONNECT_CHECK_S = 3.0  # --monitor connect=URL: how long the viewer's port is tried before failing
 
 LinkState = Literal["healthy", "delayed", "dropping", "down"]
 LINK_STATES: tuple[LinkState, ...] = ("healthy", "delayed", "dropping", "down")
@@ -1138,6 +1139,16 @@ def open_sink(
         return Sink(rec, mode, path=out, message=f"recording: {out}")
     if mode.kind == "connect":
         assert mode.url is not None
+        # Rerun connects lazily and drops what it cannot send: a viewer that is not there would
+        # go unnoticed for the whole run — check that something listens first
+        where = urllib.parse.urlsplit(mode.url.replace("rerun+", "", 1).replace("rerun:", "http:"))
+        host, port = where.hostname or "127.0.0.1", where.port or 9876
+        try:
+            wait_for_port(host, port, CONNECT_CHECK_S)
+        except TimeoutError:
+            raise TimeoutError(f"no Rerun viewer at {mode.url} (nothing listens on {host}:{port}"
+                               f" after {CONNECT_CHECK_S:g} s) — fix: start the viewer first "
+                               "(rerun), or use --monitor save") from None
         rec.connect_grpc(mode.url, default_blueprint=bp)
         return Sink(rec, mode, message=f"logging to {mode.url}")
     viewer = start_viewer(mode.kind, bind=bind, env=env)

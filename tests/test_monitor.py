@@ -649,3 +649,17 @@ def test_monitor_waits_for_a_swarm_that_starts_later(tmp_path, rerun_env):
         alive = wait_gone([p.pid for p in procs], 10.0)
         kill_all(alive)
     assert not alive and not run_processes(run_id)
+
+
+def test_monitor_connect_to_no_viewer_is_an_error(tmp_path, rerun_env):
+    """`--monitor connect=URL` with nothing at URL: a one-line error before the run (it ran
+    25 s and exited 0, logging nowhere)."""
+    from swarmrt.runtime.zconfig import free_port
+
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    res = CliRunner().invoke(app, ["sim", str(TRIANGLE), "--duration", "1", "--out",
+                                   str(tmp_path / "run"), "--no-progress", "--monitor",
+                                   f"connect={url}"])
+    assert res.exit_code == 2, res.output
+    assert f"no Rerun viewer at {url}" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "run" / "summary.json").exists()
