@@ -28,6 +28,7 @@ each stated on the figure it affects:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from collections.abc import Callable, Sequence
@@ -44,7 +45,7 @@ from matplotlib.patches import Rectangle
 
 from swarmrt import metrics as M
 from swarmrt.recorder import TIMESERIES
-from swarmrt.run import SUMMARY
+from swarmrt.run import SUMMARY, TOPOLOGY_COPY
 from swarmrt.topology import Topology, TopologyError, load_topology, validate_raw
 
 REPORT = "report.md"
@@ -133,7 +134,20 @@ def load_run(run_dir: str | Path, topology: Topology | None = None) -> RunData:
     except (OSError, ValueError) as exc:
         raise ReportError(f"{spath}: cannot read it ({exc})") from None
     notes: list[str] = []
-    if topology is None:
+    if topology is None and (run_dir / TOPOLOGY_COPY).is_file():
+        # the topology exactly as run, written into the folder at the run's start
+        try:
+            topology = load_topology(run_dir / TOPOLOGY_COPY)
+        except TopologyError as exc:
+            raise ReportError(f"{run_dir / TOPOLOGY_COPY}: does not load: {exc}") from None
+        source = Path(summary.get("topology") or "")
+        with contextlib.suppress(TopologyError, OSError):
+            if source.is_file() and load_topology(source) != topology:
+                notes.append(f"the topology as run differs from the file {source} (overrides "
+                             "such as --set/--duration, or the file was edited since the run); "
+                             "this report uses the one the run recorded (topology.toml in the "
+                             "run folder)")
+    elif topology is None:
         topology = _topology_from_summary(spath, summary, notes)
     else:
         _compare_with_recorded(spath, summary, topology, "the topology given", notes)
@@ -374,11 +388,23 @@ def _peak(run: RunData, key: str) -> tuple[float, str, float]:
 
 def fault_events(topo: Topology) -> list[tuple[float, str]]:
     """(time [s], label) of every scheduled fault instant: ``at`` times, window starts (> 0) and
-    ends, as written in ``[[faults]]`` (what was scheduled, not what a host reported)."""
+    ends, as written in ``[[faults]]``, and each crash of ``crash``/``chaos`` faults (what was
+    scheduled, not what a host reported)."""
+    from swarmrt.chaos import crash_schedule
+
     out: list[tuple[float, str]] = []
+    # chaos faults have no times of their own: their crashes, expanded from the seed as `up`
+    # carries them out (crash faults too, named by robot)
+    out += [(float(c.at), f"crash {c.robot}") for c in crash_schedule(topo)]
     for f in topo.faults:
         d = f.model_dump() if hasattr(f, "model_dump") else dict(f)
         kind = str(d.get("kind", "fault"))
+        if kind in ("crash", "chaos"):
+            if d.get("start") and kind == "chaos":
+                out.append((float(d["start"]), "chaos starts"))
+            if d.get("end") is not None and kind == "chaos":
+                out.append((float(d["end"]), "chaos ends"))
+            continue
         at = d.get("at")
         for t in at if isinstance(at, list | tuple) else ([] if at is None else [at]):
             out.append((float(t), kind))
@@ -469,11 +495,14 @@ def fig_trajectories(run: RunData, snapshots: int = 5) -> Figure:
         ax.set_ylabel("y [m]")
         ax.grid(True, alpha=0.3)
 
+    # swatches as drawn: starts edged in each robot's colour (the reference's black), robots
+    # at a snapshot filled in their colour inside a grey polygon
+    some = col[topo.follower_ids[0]] if topo.follower_ids else col[topo.leader_id]
     extra = [
-        Line2D([], [], ls="none", marker="s", mfc="white", mec="black", mew=1.5,
-               label="start (t = 0)"),
-        Line2D([], [], color="0.15", lw=0.9, marker="o", ms=4, mfc="0.55",
-               label="robots at a snapshot instant"),
+        Line2D([], [], ls="none", marker="s", mfc="white", mec=some, mew=1.5,
+               label="start (t = 0), in each robot's colour; black: the reference"),
+        Line2D([], [], color="0.15", lw=0.9, marker="o", ms=5, mfc=some, mec="black", mew=0.5,
+               label="robots at a snapshot instant (their colours; grey: their polygon)"),
         Line2D([], [], color="0.3", ls=":", lw=1.2, marker="x", ms=5, mec="0.2",
                label="desired points p_r + Δ_i (leader: p_r)"),
     ]
@@ -493,7 +522,7 @@ def fig_trajectories(run: RunData, snapshots: int = 5) -> Figure:
     paths(ax, not full)
     for k in snaps[1:]:  # t = 0 is the start markers; its polygon is in the first zoom
         xs, ys = _draw_snapshot(ax, run, k, ids, offs, col, ms=14.0)
-        ax.annotate(f"t = {run.t[k]:.0f} s", (float(np.nanmean(xs)), float(np.nanmax(ys))),
+        ax.annotate(f"t = {run.t[k]:g} s", (float(np.nanmean(xs)), float(np.nanmax(ys))),
                     xytext=(0, 5), textcoords="offset points", fontsize=8,
                     ha="right" if k == snaps[-1] else "center",
                     color="0.15", zorder=7)
@@ -867,6 +896,13 @@ def _facts(run: RunData) -> list[str]:
         ("seed", f"{topo.sim.seed}"),
         ("faults", "; ".join(_fault_text(f) for f in topo.faults) or "none"),
     ]
+    from swarmrt.chaos import crash_schedule
+
+    crashes = crash_schedule(topo)
+    if crashes:  # chaos faults expand into these (from the seed); the figures mark them too
+        facts.append(("crashes", ", ".join(
+            f"{c.robot} at t = {c.at:g} s" + (" (restarted)" if c.restart else "")
+            for c in crashes)))
     return [f"- **{k}**: {v}" for k, v in facts]
 
 

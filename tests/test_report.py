@@ -105,7 +105,7 @@ def test_recorded_overrides_are_used_and_named(tri_run):
     """The run used --set sim.duration=5; the file says 60 s: the page says which it used."""
     run_dir, page = tri_run
     text = page.read_text(encoding="utf-8")
-    assert "differs from the file" in text
+    assert "differs from the file" in text and "topology.toml in the run folder" in text
     run = load_run(run_dir)
     assert run.topology.sim.duration == 5.0
     assert "0–5 s" in run.label
@@ -116,6 +116,9 @@ def test_moved_topology_file_fails_with_one_line(tmp_path):
     shutil.copy(TRIANGLE, moved)
     run_dir = _sim(moved, tmp_path / "run", ["sim.duration=0.5"])
     moved.unlink()
+    # the run folder holds the topology as run: the report needs no other file
+    assert load_run(run_dir).topology.sim.duration == 0.5
+    (run_dir / "topology.toml").unlink()  # a folder of an older swarmrt: the file it names
     with pytest.raises(ReportError) as err:
         run_report(run_dir)
     msg = str(err.value)
@@ -207,3 +210,17 @@ def test_no_guard_figure_for_a_law_without_the_division(tri_run):
     assert fig_guard(run) is None
     assert any("differs from the topology recorded" in n for n in run.notes)
     assert fig_guard(load_run(run_dir)) is not None
+
+
+def test_chaos_crashes_are_marked_in_the_figures():
+    from swarmrt.chaos import crash_schedule
+    from swarmrt.report import fault_events
+
+    topo = load_topology(TRIANGLE, ["sim.duration=34"],
+                         ["chaos every=4 mode=periodic jitter=1 end=26"])
+    crashes = crash_schedule(topo)
+    assert crashes
+    marks = fault_events(topo)
+    assert [(c.at, f"crash {c.robot}") for c in crashes] == [m for m in marks
+                                                             if m[1].startswith("crash ")]
+    assert (26.0, "chaos ends") in marks
