@@ -1654,6 +1654,7 @@ def run_monitor(
         say(sink.message)
         logger = RerunLogger(topo, sink.recording, every=every)
         ending_at: float | None = None
+        alive: set[str] = set()  # processes whose liveliness token is up (as this monitor saw)
         while True:
             while True:
                 try:
@@ -1665,9 +1666,14 @@ def run_monitor(
                     continue
                 if kind == "event" and m["what"] in ("process_up", "process_lost"):
                     continue  # the supervisor's view of the tokens this monitor reads itself
-                if kind == "alive" and m["what"] == "process_lost" and (
-                        ending_at is not None or counters.stopped_by):
-                    continue  # the processes ending with the run: not losses
+                if kind == "alive":
+                    proc, lost = m["robot"], m["what"] == "process_lost"
+                    if lost and (ending_at is not None or counters.stopped_by
+                                 or clock_t[0] >= topo.ticks * topo.sim.dt - 1e-9):
+                        continue  # the processes ending with the run: not losses
+                    if (proc in alive) != lost:
+                        continue  # history and a live change may both report a token
+                    (alive.discard if lost else alive.add)(proc)
                 if key != keys.control(run):
                     counters.events += 1
                     logger.log_event(m["t"], m["what"], m["robot"], m["detail"])

@@ -536,6 +536,19 @@ class Gated(FollowerAgent):
 '''
 
 
+def _event_texts(path: Path) -> list[str]:
+    """The text of every row logged on ``events``."""
+    from rerun.chunk import RrdReader
+
+    out: list[str] = []
+    for chunk in RrdReader(str(path)).stream():
+        if chunk.entity_path == "/events" and not chunk.is_static:
+            rb = chunk.to_record_batch()
+            col = next(n for n in rb.schema.names if n.endswith(":text"))
+            out += [str(v[0] if isinstance(v, list) else v) for v in rb.column(col).to_pylist()]
+    return out
+
+
 def test_monitor_attaches_to_a_default_up_from_what_it_prints(tmp_path, rerun_env):
     """`swarmrt up` (its own router on a free port) prints its run id and endpoint at start;
     `swarmrt monitor --run-id ID --connect ENDPOINT` with those logs every frame and every
@@ -598,7 +611,11 @@ def test_monitor_attaches_to_a_default_up_from_what_it_prints(tmp_path, rerun_en
             assert mon.returncode == 0, err
             assert "301 frames logged (ticks 0…300), 0 dropped, 0 incomplete" in out, out
             # every event of the run: each process up (the supervisor's list) and the run's end
-            assert f", {len(summary['events']) + 1} events" in out, (out, summary["events"])
+            logged = _event_texts(tmp_path / f"m{mons.index(mon)}.rrd")
+            want = sorted([f"{e['what']} {e['robot']}" for e in summary["events"]]
+                          + ["run_end"])
+            assert sorted(x.split(" {")[0] for x in logged) == want, (logged, want)
+            assert f", {len(want)} events" in out, out
     finally:
         gate.touch()
         for p in procs:
