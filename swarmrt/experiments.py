@@ -745,7 +745,7 @@ def write_page(out: Path, results: Results, sections: Sequence[Any], verdicts: S
         f"{results.unique_runs} distinct runs ({len(runs)} with the ones experiments share) in "
         f"{results.wall_s:.0f} s wall on {results.jobs} worker(s) of a "
         f"{os.cpu_count()}-core machine ({results.cpu_s:.0f} CPU-seconds, so ≈ "
-        f"{results.cpu_s / max(1, results.jobs) / 60:.0f} min on {results.jobs} idle cores); "
+        f"{_span(results.cpu_s / max(1, results.jobs))} on {results.jobs} idle cores); "
         f"runtime `{results.runtime}`"
         + (" (the process-runtime checks as processes, `swarmrt up`)"
            if results.runtime == "sim" and any(r.runtime == "up" for r in runs) else "")
@@ -766,12 +766,18 @@ def write_page(out: Path, results: Results, sections: Sequence[Any], verdicts: S
         lines += sec.lines
     lines += ["", "## Re-running one experiment", "",
               "Each case above is one `swarmrt sweep` (its command is printed with it); the "
-              "files are in [`experiments/`](../../experiments/) (format: "
-              "[`experiments/README.md`](../../experiments/README.md)). The whole page: `"
+              f"files are in [`experiments/`]({paperclaims.experiments_link(results)}) (format: "
+              f"[`experiments/README.md`]({paperclaims.experiments_link(results, 'README.md')}))."
+              " The whole page: `"
               + cmd + "`.", ""]
     page = out / PAGE
     page.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
     return page
+
+
+def _span(seconds: float) -> str:
+    """A duration for a reader: seconds under 2 min, else minutes."""
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
 
 def write_results_json(path: Path, results: Results, verdicts: Sequence[Any],

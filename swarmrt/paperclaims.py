@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import io
 import math
+import os
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -330,9 +331,17 @@ def _cmd(cr: CaseResults, results: Results) -> str:
     return f"`{cr.definition.command(results.root)}`"
 
 
+def experiments_link(results: Results, name: str = "") -> str:
+    """A link from the report's folder to ``experiments/NAME`` (the page may be written anywhere
+    with ``--out``)."""
+    rel = os.path.relpath(results.root / "experiments", results.out.resolve())
+    return Path(rel, name).as_posix() + ("" if name else "/")
+
+
 def _commands(er: ExperimentResults, results: Results) -> list[str]:
     out = [f"Experiment file [`experiments/{er.experiment.id}.toml`]"
-           f"(../../experiments/{er.experiment.id}.toml); each case is one sweep:", ""]
+           f"({experiments_link(results, er.experiment.id + '.toml')}); each case is one sweep:",
+           ""]
     for cr in er.cases.values():
         out.append(f"- `{cr.name}`{' — ' + cr.label if cr.label else ''}: {_cmd(cr, results)}")
     return [*out, ""]
@@ -779,6 +788,12 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
             _curve(ax[0, n], at(law, d), "E", color=shade, lw=1.1, label=f"{d} ms")
         ax[0, n].set_title(f"E(t), {LAW_NAME[law]} (log)", fontsize=10)
         ax[0, n].set_xlabel("t [s]")
+        ax[0, n].set_ylabel("E(t) [m, rad mixed]")
+        if not ax[0, n].get_lines():  # say why a panel is empty rather than leave it blank
+            ax[0, n].text(0.5, 0.5, f"no {LAW_NAME[law]} run at "
+                          f"{', '.join(map(str, PAPER_DELAYS))} ms\nin this report",
+                          transform=ax[0, n].transAxes, ha="center", va="center", fontsize=9,
+                          color="0.4")
         _legend(ax[0, n], fontsize=8)
     c = ax[0, 2]
     for law in LAWS:
@@ -798,6 +813,7 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
                   label="E threshold")
         c.axvline(1000 * math.pi / 2 / 10.0, color="#7f0000", lw=0.8, ls=":", label="γτ = π/2")
     c.set_xlabel("delay [ms]")
+    c.set_ylabel("max over the late window [m]")
     c.set_title("late window (t ≥ 2T/3) vs delay", fontsize=10)
     _legend(c, fontsize=7)
     for a in ax[0]:
@@ -1405,7 +1421,7 @@ def section_strategies(er: ExperimentResults, results: Results, out: Path,
 
 def section_loss(er: ExperimentResults, results: Results, out: Path
                  ) -> tuple[Section, list[Check]]:
-    sec = Section("Beyond the paper — RMSE against packet loss 0–50 % (and issue 4's 30 % check)")
+    sec = Section("Beyond the paper — RMSE against packet loss 0–50 % (and our 30 % check)")
     sec.lines += _commands(er, results)
     main, strat = er.case("main"), er.case("strategies")
     rates = sorted({r.p("rate") for r in (main.runs if main else [])})
@@ -1482,7 +1498,7 @@ def section_loss(er: ExperimentResults, results: Results, out: Path
                          f"formation {'held' if r.m('held') else 'lost'})") for r in rs))
         checks.append(Check("loss rate 0.3 on all links: drop fraction 0.3 ± 0.03; converges "
                             "or the report says it does not", ok_frac, detail))
-        sec.lines += [f"**Issue 4 check — loss 30 % on every link:** {detail}. Drop fraction "
+        sec.lines += [f"**Our check — loss 30 % on every link:** {detail}. Drop fraction "
                       f"within 0.3 ± 0.03: {'yes' if ok_frac else 'NO'}.", ""]
     else:
         checks.append(Check("loss rate 0.3 on all links: drop fraction 0.3 ± 0.03; converges "
@@ -1703,7 +1719,7 @@ def summary_lines(verdicts: Sequence[Verdict], checks: Sequence[Check]) -> list[
              f"**{v.verdict}**", v.kanayama] for v in verdicts]
     lines += table(["claim", "§", "the paper says", "verdict", "with Kanayama"], rows, "lllll")
     if checks:
-        lines += ["", "Checks of this project (issue 4 acceptance):", ""]
+        lines += ["", "Checks of this project (not claims of the paper):", ""]
         lines += table(["check", "result"], [[c.name, "pass" if c.ok else (
             "FAIL" if c.ok is False else "not run")] for c in checks], "ll")
     return [*lines, ""]

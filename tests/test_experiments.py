@@ -59,6 +59,10 @@ def test_quick_report_has_a_verdict_for_every_claim_and_its_figures(tmp_path, mo
     check = re.search(r"loss 30 % on every link:\*\* \d+ runs .*drop fraction (0\.\d+)–(0\.\d+)",
                       page)
     assert check and 0.2 < float(check.group(1)) <= float(check.group(2)) < 0.4
+    # written outside docs/experiments, its links still reach experiments/; no tracker words
+    for link in re.findall(r"\]\(([^)]*experiments/[^)]*)\)", page):
+        assert (out / link).resolve().exists(), link
+    assert not re.search(r"\bissue\b", page, re.I) and "≈ 0 min" not in page
     # every case prints the sweep that re-runs it
     assert page.count("swarmrt sweep topologies/triangle.toml") >= 8
     # run folders keep their summary, not the 5 MB record
