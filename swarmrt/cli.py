@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.text import Text
 
 from swarmrt import __version__
+from swarmrt.helpstyle import conventional_help
 from swarmrt.topology import Topology, TopologyError, load_topology
 
 app = typer.Typer(
@@ -20,10 +21,15 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain help: help texts quote units and paths ("[s]", "swarmrt[bench]") that Rich markup
+    # would swallow
+    rich_markup_mode=None,
 )
-# wide enough for the metrics table when output is not a terminal (pipes, CI logs)
-console = Console(width=None if sys.stdout.isatty() else 160)
-err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
+# wide enough for the metrics table when output is not a terminal (pipes, CI logs). No markup:
+# what is printed quotes paths, ids, errors and units ("[m]") that Rich would take for tags;
+# styled text is built as rich.text.Text
+console = Console(width=None if sys.stdout.isatty() else 160, markup=False)
+err_console = Console(stderr=True, width=None if sys.stderr.isatty() else 160, markup=False)
 
 EXIT_INVALID = 2
 
@@ -37,6 +43,20 @@ SetOpt = Annotated[
         "--set", help="Override a topology key, KEY=VALUE (repeatable), e.g. estimator.gamma=5"
     ),
 ]
+
+ImportOpt = Annotated[
+    list[str] | None,
+    typer.Option("--import", help="Import MODULE (a dotted name, or a .py file) whose "
+                 "@register_agent classes the topology names (repeatable); adds to [agents] "
+                 "modules, in every process of the run"),
+]
+
+
+def with_imports(overrides: list[str] | None, imports: list[str] | None) -> list[str]:
+    """``--set`` overrides followed by those of ``--import`` (appends to ``[agents] modules``)."""
+    from swarmrt.topology import import_override
+
+    return [*(overrides or []), *(import_override(m) for m in imports or ())]
 
 
 ReportFlag = Annotated[
@@ -77,11 +97,62 @@ def load_or_exit(path: Path, overrides: list[str] | None = None, duration: float
                  faults: list[str] | None = None) -> Topology:
     ov = list(overrides or [])
     if duration is not None:
-        ov.append(f"sim.duration={duration!r}")
+        ov.append(duration_override(duration))
     try:
         return load_topology(path, ov, faults or (), agents=True)
     except TopologyError as exc:
-        raise fail(str(exc)) from None
+        msg = str(exc)
+        if duration is not None:  # the user typed --duration, not --set
+            msg = msg.replace(f"--set {duration_override(duration)}", f"--duration {duration:g}")
+        raise fail(msg) from None
+
+
+#: what a run writes into its folder (``--force`` removes exactly these before a new run)
+RUN_FILES = ("summary.json", "timeseries.csv", "run.json", "topology.toml", "report.md",
+             "monitor.rrd", "access_control.json5")
+RUN_FOLDERS = ("figures", "logs")
+
+OutOpt = Annotated[Path | None, typer.Option(
+    help="Run folder (default runs/<timestamp>-<name>/); refused if it holds a run, see --force")]
+ForceOpt = Annotated[bool, typer.Option(
+    "--force", help="Reuse an --out folder that holds a run: its files are removed first")]
+
+
+def prepare_out(out: Path | None, topo: Topology, force: bool) -> Path:
+    """The run folder: ``out`` (created), or a new ``runs/<timestamp>-<name>/``. One-line errors
+    for a file, a folder that cannot be created, or one holding a run (unless ``force``, which
+    removes that run's files — and only those — so no stale figure is left)."""
+    import shutil
+
+    from swarmrt.run import default_run_dir
+
+    if out is None:
+        return default_run_dir(topo)
+    if out.exists() and not out.is_dir():
+        raise fail(f"--out {out}: is a file, not a folder — fix: give a folder")
+    held = [n for n in (*RUN_FILES, *RUN_FOLDERS) if (out / n).exists()]
+    if held and not force:
+        raise fail(f"--out {out}: holds a run already ({', '.join(held)}) — fix: give a new "
+                   "folder, or --force to replace that run")
+    try:
+        for n in held:
+            if (out / n).is_dir():
+                shutil.rmtree(out / n)
+            else:
+                (out / n).unlink()
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".swarmrt-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise fail(f"--out {out}: cannot write there ({exc.strerror or exc}) — fix: give a "
+                   "folder you can write to") from None
+    return out
+
+
+def duration_override(duration: float) -> str:
+    """``--duration S`` as the ``--set`` override it is (what child processes are given)."""
+    return f"sim.duration={duration!r}"
 
 
 FaultOpt = Annotated[
@@ -96,7 +167,8 @@ def warn_faults(topo: Topology) -> None:
     from swarmrt.faults import fault_warnings
 
     for w in fault_warnings(topo):
-        err_console.print(f"[bold yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
+        err_console.print(Text.assemble(("warning:", "bold yellow"), " ", w), highlight=False,
+                          soft_wrap=True)
 
 
 def _version(value: bool) -> None:
@@ -107,17 +179,19 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True)] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit")] = False,
 ) -> None:
     """swarmrt: each robot its own process, a plant, a supervisor — or all in one (`sim`)."""
 
 
 @app.command()
-def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None) -> None:
-    """Check a scenario file: exit 0 when valid, exit 2 with one line naming the problem.
+def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None,
+             import_: ImportOpt = None) -> None:
+    """Check a scenario file: exit 0 when valid, 2 with one line naming the problem.
 
     Fault schedules that break the spanning tree are warnings (stderr), not errors."""
-    topo = load_or_exit(topology, set_, faults=fault)
+    topo = load_or_exit(topology, with_imports(set_, import_), faults=fault)
     warn_faults(topo)
     console.print(
         f"{topology}: ok — {len(topo.robots)} robots ({topo.leader_id} leads), "
@@ -131,23 +205,25 @@ def validate(topology: TopologyArg, set_: SetOpt = None, fault: FaultOpt = None)
 def sim(
     topology: TopologyArg,
     duration: Annotated[float | None, typer.Option(help="Override sim.duration [s]")] = None,
-    out: Annotated[Path | None, typer.Option(
-        help="Run folder (default runs/<timestamp>-<name>/)")] = None,
+    out: OutOpt = None,
     set_: SetOpt = None,
     fault: FaultOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
     report_: ReportFlag = False,
     monitor: MonitorOpt = None,
     monitor_every: MonitorEveryOpt = 1,
+    import_: ImportOpt = None,
+    force: ForceOpt = False,
 ) -> None:
     """Run the scenario in one process (the reference for every other runtime)."""
+    import traceback
     from contextlib import ExitStack
 
+    from swarmrt.agent import AgentError
     from swarmrt.console import metrics_table, sim_progress
-    from swarmrt.run import default_run_dir
     from swarmrt.sim import run_sim
 
-    topo = load_or_exit(topology, set_, duration, fault)
+    topo = load_or_exit(topology, with_imports(set_, import_), duration, fault)
     warn_faults(topo)
     from swarmrt.faults import PROCESS_KINDS
 
@@ -156,7 +232,7 @@ def sim(
         raise fail(f"{crash[0].kind} faults stop and restart robot processes; "
                    "run them with `swarmrt up`")
     mode = _monitor_mode(monitor, monitor_every)
-    run_dir = out or default_run_dir(topo)
+    run_dir = prepare_out(out, topo, force)
     started = time.perf_counter()
     show = progress and sys.stderr.isatty()
     with ExitStack() as stack:
@@ -176,14 +252,35 @@ def sim(
                 if time.perf_counter() - started > 1.0:
                     update(k, ticks)
 
-            result = run_sim(topo, run_dir, topology_path=topology, progress=progress_cb,
-                             base_dir=topology.parent, on_tick=on_tick)
+            try:
+                result = run_sim(topo, run_dir, topology_path=topology, progress=progress_cb,
+                                 base_dir=topology.parent, on_tick=on_tick)
+            except AgentError as exc:
+                log = run_dir / "logs" / f"{exc.robot}.log"
+                log.parent.mkdir(parents=True, exist_ok=True)
+                log.write_text("".join(traceback.format_exception(exc.__cause__)),
+                               encoding="utf-8")
+                raise fail(f"{exc} — its traceback: {log}", code=1) from None
+            except KeyboardInterrupt:
+                interrupted = _summarize_interrupted(run_dir, time.perf_counter() - started)
+                console.print(metrics_table(interrupted, topo))
+                console.print(f"run folder: {run_dir}", highlight=False)
+                raise fail(f"interrupted at t = {interrupted['recorded_until_s']:g} s of "
+                           f"{topo.sim.duration:g} s; the summary is of what was recorded",
+                           code=130) from None
     console.print(metrics_table(result.summary, topo))
     if topo.faults:
         console.print(fault_line(result.summary), highlight=False)
     console.print(f"run folder: {result.run_dir}", highlight=False)
     if report_:
         write_report(result.run_dir, topo)
+
+
+def _summarize_interrupted(run_dir: Path, wall_s: float) -> dict:
+    """The summary of a ``sim`` stopped by Ctrl-C, from its record (``"complete": false``)."""
+    from swarmrt.run import summarize_run
+
+    return summarize_run(run_dir, force=True, wall_time_s=wall_s)
 
 
 def fault_line(summary: dict) -> str:
@@ -224,8 +321,13 @@ def monitor_cmd(
         help="Zenoh JSON5 config file used as the base")] = None,
     idle_timeout: Annotated[float | None, typer.Option(
         help="Stop after this many seconds without a message")] = None,
+    wait: Annotated[float, typer.Option(
+        help="Seconds to wait for the router and the swarm to appear (the monitor may start "
+        "first)")] = 300.0,
 ) -> None:
-    """Watch a running swarm over Zenoh (subscriber only) and log it to Rerun."""
+    """Watch a running swarm over Zenoh (subscriber only) and log it to Rerun.
+
+    `swarmrt up` prints the run id and the endpoint to give here when it starts."""
     import threading
 
     from swarmrt.keys import check_run_id
@@ -242,6 +344,8 @@ def monitor_cmd(
         raise fail(f"--zmode {zmode!r}: use client or peer")
     if zenoh_config is not None and not zenoh_config.is_file():
         raise fail(f"--zenoh-config {zenoh_config}: file not found")
+    if wait < 0:
+        raise fail(f"--wait {wait:g}: must be ≥ 0 seconds")
     topo = load_or_exit(topology, set_, faults=fault) if topology is not None else None
     if parsed.kind == "save" and out is None:
         out = Path("runs") / f"monitor-{run_id}.rrd"
@@ -252,14 +356,21 @@ def monitor_cmd(
             run_id, parsed, topology=topo, connect=connect or (), zmode=zmode,
             zenoh_config=zenoh_config, out=out, every=every, queue_frames=queue, stop=stop,
             idle_timeout_s=idle_timeout, report=lambda s: err_console.print(s, highlight=False),
+            wait_s=wait,
         )
     except LookupError as exc:
         raise fail(str(exc), code=1) from None
-    except (RuntimeError, TimeoutError, OSError) as exc:
+    except TimeoutError as exc:
+        raise fail(str(exc), code=1) from None
+    except (RuntimeError, OSError) as exc:
         raise fail(f"--mode {mode}: {exc}") from None
     c = counters
+    span = ("" if c.first_tick is None else
+            f" (ticks {c.first_tick}…{c.last_tick}"
+            + (f"; attached at tick {c.first_tick}: earlier ticks were not seen"
+               if c.first_tick > 0 else "") + ")")
     console.print(
-        f"monitor {run_id}: {c.frames_logged} frames logged, {c.frames_dropped} dropped, "
+        f"monitor {run_id}: {c.frames_logged} frames logged{span}, {c.frames_dropped} dropped, "
         f"{c.frames_incomplete} incomplete, {c.events} events, {c.bad_messages} bad messages "
         f"(stopped by {c.stopped_by or 'error'})",
         highlight=False,
@@ -355,8 +466,7 @@ def ros2_mirror_cmd(
 def up(
     topology: TopologyArg,
     duration: Annotated[float | None, typer.Option(help="Override sim.duration [s]")] = None,
-    out: Annotated[Path | None, typer.Option(
-        help="Run folder (default runs/<timestamp>-<name>/)")] = None,
+    out: OutOpt = None,
     set_: SetOpt = None,
     clock: ClockOpt = "lockstep",
     run_id: Annotated[str | None, typer.Option(
@@ -365,13 +475,14 @@ def up(
         "Zenoh endpoint to connect to (repeatable); default: a private router on a free "
         "loopback port"))] = None,
     listen: Annotated[list[str] | None, typer.Option(
-        help="Zenoh endpoint to listen on (repeatable)")] = None,
+        help="Another endpoint for the run's router to listen on (repeatable), e.g. "
+        "tcp/127.0.0.1:7447 (where a monitor or other hosts attach)")] = None,
     zenoh_config: Annotated[Path | None, typer.Option(
         help="Zenoh JSON5 config file used as the base")] = None,
     zmode: Annotated[str, typer.Option(help=(
         "client: every process talks through the run's router (default); peer: robots, plant "
-        "and supervisor exchange samples directly (found through the router) — faster for "
-        "small swarms, slower from ~16 robots (docs/benchmarks.md)"))] = "client",
+        "and supervisor exchange samples directly (found through the router); measured no "
+        "faster on a 2-core machine (docs/benchmarks.md)"))] = "client",
     start_timeout: Annotated[float, typer.Option(
         help="Seconds the plant waits for every robot at the start")] = 30.0,
     stall_timeout: Annotated[float, typer.Option(
@@ -410,21 +521,22 @@ def up(
              "the robot's scenario pose; none = odometry is in the world frame")] = "none",
     ros2_watchdog: Annotated[float, typer.Option(
         help="--plant ros2: odometry older than this [s] → cmd_vel (0, 0)")] = 0.5,
+    import_: ImportOpt = None,
+    force: ForceOpt = False,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
     from swarmrt.console import metrics_table, sim_progress
     from swarmrt.keys import check_run_id
-    from swarmrt.run import default_run_dir
     from swarmrt.runtime.up import UpOptions, run_up
     from swarmrt.runtime.zconfig import ZenohOptions
 
     if clock not in ("lockstep", "realtime"):
         raise fail(f"--clock {clock!r}: use lockstep or realtime")
-    overrides = list(set_ or [])
+    overrides = with_imports(set_, import_)
+    topo = load_or_exit(topology, overrides, duration, fault)
     if duration is not None:
-        overrides.append(f"sim.duration={duration!r}")
-    topo = load_or_exit(topology, overrides, faults=fault)
+        overrides.append(duration_override(duration))
     warn_faults(topo)
     if run_id is not None:
         try:
@@ -437,6 +549,12 @@ def up(
         raise fail(f"--zmode {zmode!r}: use client or peer")
     if start_timeout < 0 or stall_timeout < 0:
         raise fail("--start-timeout and --stall-timeout are seconds ≥ 0")
+    if listen and (connect or zenoh_config is not None):
+        raise fail("--listen is for the run's own router: with --connect/--zenoh-config there "
+                   "is none (start `swarmrt router --listen …` yourself and --connect to it)")
+    if listen and secure is not None and any(not e.startswith("tls/") for e in listen):
+        raise fail(f"--listen {', '.join(listen)}: a closed swarm (--secure) listens on tls/ "
+                   "endpoints only, e.g. --listen tls/10.0.0.1:7447")
     if zmode == "peer" and (secure is not None or connect or zenoh_config is not None):
         raise fail("--zmode peer is for the run's own router: drop --secure/--connect/"
                    "--zenoh-config (peers would bypass the router's access control)")
@@ -453,7 +571,9 @@ def up(
                                   ros2_frame_offset or [], ros2_anchor, ros2_watchdog)
     if plant == "ros2" and ros2 is not None:
         ros2_args += ("--no-robot-topics",)  # the robots and the plant own odom and cmd_vel
-    run_dir = out or default_run_dir(topo)
+    if monitor is not None:
+        _monitor_mode(monitor, monitor_every)  # a bad mode is a one-line error before anything runs
+    run_dir = prepare_out(out, topo, force)
     opts = UpOptions(
         ros2=ros2,
         ros2_args=ros2_args,
@@ -472,11 +592,17 @@ def up(
         monitor=monitor,
         monitor_every=monitor_every,
     )
-    if monitor is not None:
-        _monitor_mode(monitor, monitor_every)  # a bad mode is a one-line error before anything runs
     show = progress and sys.stderr.isatty()
+    def started(rid: str, endpoints: tuple[str, ...]) -> None:
+        where = endpoints[0] if endpoints else "tcp/127.0.0.1:7447"
+        console.print(f"up {topo.name}: run id {rid}, router {', '.join(endpoints) or where}, "
+                      f"run folder {run_dir}; watch it: swarmrt monitor --run-id {rid} "
+                      f"--connect {where}", highlight=False, soft_wrap=True)
+
+    console.print(f"up {topo.name}: starting the router, supervisor, plant and "
+                  f"{len(topo.robots)} robot processes …", highlight=False)
     with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
-        result = run_up(topo, topology, run_dir, opts,
+        result = run_up(topo, topology, run_dir, opts, on_start=started,
                         progress=(lambda t, total: update(t, total)) if show else None)
     if result.summary is not None:
         console.print(metrics_table(result.summary, topo))
@@ -602,10 +728,19 @@ def certs(
         help="DNS name or IP address the router is reached by (repeatable), e.g. router",
     )] = None,
     days: Annotated[int, typer.Option(help="Validity of the certificates [days]")] = 365,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace a CA already in OUT (what it signed stops being trusted)",
+    )] = False,
 ) -> None:
-    """A closed swarm's certificates (mutual TLS) and its access control (only robots publish on
-    their own keys): OUT/ca.pem, OUT/<name>.pem + .key per process, OUT/access_control.json5."""
-    from swarmrt.certs import check_names, write_certs
+    """Make a closed swarm's certificates (mutual TLS) and access control.
+
+    OUT/ca.pem, OUT/<name>.pem + .key per process, OUT/access_control.json5 (only robots publish
+    on their own keys). OUT holds private keys: it gets a .gitignore of its own."""
+    from swarmrt.certs import CA_CERT, CA_KEY, check_names, write_certs
+
+    if ((out / CA_CERT).exists() or (out / CA_KEY).exists()) and not force:
+        raise fail(f"{out}: holds a CA already ({CA_CERT}) — fix: another folder, or --force to "
+                   "replace it (every certificate it signed stops being trusted)")
     from swarmrt.keys import check_run_id
     from swarmrt.runtime.acl import access_control, run_access_control, write_access_control
     from swarmrt.runtime.zconfig import ACL_FILE
@@ -626,9 +761,28 @@ def certs(
     except ValueError as exc:
         raise fail(str(exc)) from None
     acl = write_access_control(out / ACL_FILE, section)
+    # private keys: never committed by accident, wherever the folder is
+    (out / ".gitignore").write_text("# private keys (swarmrt certs)\n*\n", encoding="utf-8")
     console.print(f"{written.out}: CA {written.ca.name}, certificates and keys of "
                   f"{', '.join(written.names)}; access control {acl.name} "
                   f"(run {run_id or 'any'})", highlight=False, markup=False)
+
+
+def _run_role(main_fn, args: list[str]) -> int:
+    """A role's own ``main``; a Zenoh session that cannot open (no router at ``--connect``) is a
+    one-line error, not a traceback."""
+    import re
+
+    import zenoh
+
+    try:
+        return main_fn(args)
+    except zenoh.ZError as exc:
+        endpoints = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--connect"]
+        why = re.sub(r"\s+at \S+\.rs:\d+\.?\s*$", "", str(exc)).strip()
+        raise fail(f"Zenoh: {why} — fix: start the router first (swarmrt router --listen "
+                   f"{endpoints[0] if endpoints else 'tcp/127.0.0.1:7447'}), check --connect, or "
+                   "wait longer with --connect-timeout S", code=1) from None
 
 
 _PASSTHROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": []}
@@ -639,7 +793,7 @@ def agent(ctx: typer.Context) -> None:
     """One robot's process: `swarmrt agent TOPOLOGY --robot ID --run-id RUN` (--help for all)."""
     from swarmrt.runtime.robot import main as robot_main
 
-    raise typer.Exit(robot_main(list(ctx.args)))
+    raise typer.Exit(_run_role(robot_main, list(ctx.args)))
 
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)
@@ -647,7 +801,7 @@ def plant(ctx: typer.Context) -> None:
     """The plant process: `swarmrt plant TOPOLOGY --run-id RUN --run-dir DIR` (--help for all)."""
     from swarmrt.runtime.plant import main as plant_main
 
-    raise typer.Exit(plant_main(list(ctx.args)))
+    raise typer.Exit(_run_role(plant_main, list(ctx.args)))
 
 
 @app.command(name="ros2-plant", context_settings=_PASSTHROUGH, add_help_option=False)
@@ -664,7 +818,7 @@ def supervisor(ctx: typer.Context) -> None:
     """The supervisor: `swarmrt supervisor TOPOLOGY --run-id RUN --run-dir DIR` (--help for all)."""
     from swarmrt.runtime.supervisor import main as supervisor_main
 
-    raise typer.Exit(supervisor_main(list(ctx.args)))
+    raise typer.Exit(_run_role(supervisor_main, list(ctx.args)))
 
 
 @app.command(context_settings=_PASSTHROUGH, add_help_option=False)
@@ -672,7 +826,7 @@ def router(ctx: typer.Context) -> None:
     """A Zenoh router: `swarmrt router --listen tcp/127.0.0.1:7447` (--help for all)."""
     from swarmrt.runtime.router import main as router_main
 
-    raise typer.Exit(router_main(list(ctx.args)))
+    raise typer.Exit(_run_role(router_main, list(ctx.args)))
 
 
 def write_report(run_dir: Path, topology: Topology | None = None) -> Path:
@@ -695,8 +849,9 @@ def report_cmd(
         help="Scenario file; default: the one recorded in summary.json")] = None,
     set_: SetOpt = None,
 ) -> None:
-    """Figures (PNG, like the paper's Figs. 6–15) and a Markdown page of a finished run:
-    RUN_DIR/figures/*.png and RUN_DIR/report.md."""
+    """Write a finished run's figures and report page.
+
+    RUN_DIR/figures/*.png (like the paper's Figs. 6–15) and RUN_DIR/report.md."""
     if set_ and topology is None:
         raise fail("--set needs --topology (the topology recorded in the run has its overrides)")
     write_report(run_dir, load_or_exit(topology, set_) if topology is not None else None)
@@ -707,8 +862,10 @@ def summarize(
     run_dir: Annotated[Path, typer.Argument(help="Folder of a run that ended without a summary")],
     force: Annotated[bool, typer.Option(help="Rebuild even if summary.json exists")] = False,
 ) -> None:
-    """Rebuild RUN_DIR/summary.json from what a killed run recorded (timeseries.csv and the
-    topology.toml written at its start); marked "complete": false unless every tick is there."""
+    """Rebuild RUN_DIR/summary.json from what a killed run recorded.
+
+    Reads timeseries.csv and the topology.toml written at the run's start; the summary is marked
+    "complete": false unless every tick is there."""
     from swarmrt.run import RunFolderError, summarize_run
 
     try:
@@ -721,7 +878,9 @@ def summarize(
     span = f"t = 0 … {until:g} s" if until is not None else "no tick"
     console.print(
         f"{run_dir / 'summary.json'}: rebuilt from {s['recorded_ticks']} recorded ticks ({span} "
-        f"of {s['duration_s']:g} s), complete: {str(s['complete']).lower()}",
+        f"of {s['duration_s']:g} s), complete: {str(s['complete']).lower()}"
+        + (f"; kept from the run's own summary: {', '.join(s['kept_from_run_summary'])}"
+           if s.get("kept_from_run_summary") else ""),
         highlight=False, markup=False,
     )
 
@@ -745,6 +904,7 @@ def sweep(
     plots: Annotated[bool, typer.Option(
         help="Write PNG plots of each metric against each parameter")] = True,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+    import_: ImportOpt = None,
 ) -> None:
     """Run a parameter sweep and write sweep.json, sweep.csv and plots (see swarmrt/sweep.py)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -753,11 +913,12 @@ def sweep(
 
     if runtime not in ("sim", "up"):
         raise fail(f"--runtime {runtime!r}: use sim or up")
+    set_ = with_imports(set_, import_)
     topo = load_or_exit(topology, set_)
     folder = out or Path("runs") / f"sweep-{time.strftime('%Y%m%d-%H%M%S')}-{topo.name}"
     show = progress and sys.stderr.isatty()
     bar = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                   TextColumn("{task.fields[last]}", markup=False), TimeElapsedColumn(),
                    console=err_console, transient=True, disable=not show)
     with bar:
         task = bar.add_task("sweep", total=None, last="")
@@ -806,8 +967,10 @@ def experiments(
         help="Run only this experiment (file stem, repeatable); a partial report")] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
 ) -> None:
-    """Run the paper's experiments (experiments/*.toml) and write the report with a verdict per
-    claim: OUT/README.md and its figures (see swarmrt/experiments.py)."""
+    """Run the paper's experiments and write the report with a verdict per claim.
+
+    Every file of experiments/*.toml; the report is OUT/README.md and its figures (see
+    swarmrt/experiments.py)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from swarmrt.experiments import ExperimentError, run_experiments
@@ -816,7 +979,7 @@ def experiments(
         raise fail(f"--runtime {runtime!r}: use sim or up")
     show = progress and sys.stderr.isatty()
     bar = Progress(TextColumn("[bold]experiments"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                   TextColumn("{task.fields[last]}", markup=False), TimeElapsedColumn(),
                    console=err_console, transient=True, disable=not show)
     with bar:
         task = bar.add_task("experiments", total=None, last="")
@@ -844,17 +1007,19 @@ def experiments(
 
 @app.command()
 def bench(
-    robots: Annotated[str, typer.Option(help="Robot counts, comma-separated")] = "4,16,64,128",
+    robots: Annotated[str | None, typer.Option(
+        help="Robot counts, comma-separated (default 4,16,64,128; with --quick 4)")] = None,
     json_out: Annotated[Path | None, typer.Option(
         "--json", help="Write the results as JSON here")] = None,
     markdown: Annotated[Path | None, typer.Option(
         help="Refresh the generated section of this Markdown file (docs/benchmarks.md)")] = None,
     quick: Annotated[bool, typer.Option(
-        help="Tiny durations and counts (a smoke test, not figures)")] = False,
+        help="Tiny durations, one 4-robot swarm (a smoke test of the plumbing, ~1 min; its "
+        "figures are not the benchmark's)")] = False,
     realtime_robots: Annotated[str | None, typer.Option(
         help="Robot counts of the real-time runs (default: those of --robots ≤ 64)")] = None,
     alternatives: Annotated[bool, typer.Option(
-        help="Also ZeroMQ and Cyclone DDS when installed (pip install 'swarmrt\\[bench]')")] = True,
+        help="Also ZeroMQ and Cyclone DDS when installed (pip install 'swarmrt[bench]')")] = True,
     sim_targets: Annotated[bool, typer.Option(
         help="Also time 100 robots × 60 s and a 100-run sweep on 2 workers (in-process)")] = False,
     triangle: Annotated[Path, typer.Option(
@@ -864,11 +1029,11 @@ def bench(
     only: Annotated[str | None, typer.Option(help=(
         "Run only these parts, comma-separated: inprocess, lockstep, realtime, latency"))] = None,
 ) -> None:
-    """Measure lockstep/in-process speed, real-time jitter, latency and memory (issue 7)."""
+    """Measure lockstep/in-process speed, real-time jitter, latency and memory."""
     import json
 
     from swarmrt.bench.report import print_report, update_markdown
-    from swarmrt.bench.suite import PARTS, BenchConfig, run_bench
+    from swarmrt.bench.suite import PARTS, BenchConfig, default_robots, run_bench
 
     def counts(text: str, opt: str) -> list[int]:
         try:
@@ -883,7 +1048,8 @@ def bench(
     parts = PARTS if only is None else frozenset(p.strip() for p in only.split(",") if p.strip())
     if not parts or not parts <= PARTS:
         raise fail(f"--only {only!r}: choose from {', '.join(sorted(PARTS))}")
-    cfg = BenchConfig(robots=counts(robots, "--robots"), realtime_robots=rt, quick=quick,
+    n = counts(robots, "--robots") if robots is not None else default_robots(quick)
+    cfg = BenchConfig(robots=n, realtime_robots=rt, quick=quick,
                       alternatives=alternatives, sim_targets=sim_targets, triangle=triangle,
                       workdir=keep, parts=parts)
     results = run_bench(
@@ -899,6 +1065,9 @@ def bench(
     if results.get("errors"):
         raise fail(f"{len(results['errors'])} benchmark run(s) failed; first: "
                    f"{results['errors'][0]}", code=1)
+
+
+conventional_help(app)  # usual help style: TOPOLOGY, FLOAT, PATH; no <bool> (swarmrt/helpstyle.py)
 
 
 def main() -> None:

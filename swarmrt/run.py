@@ -42,8 +42,8 @@ def default_run_dir(topology: Topology, root: str | Path = "runs") -> Path:
 
 
 def _absolute_agents(data: Any, base: Path) -> Any:
-    """``agent = "file.py:Class"`` entries made absolute (they were relative to the source file's
-    folder; the copy lives in the run folder)."""
+    """``agent = "file.py:Class"`` and ``[agents] modules`` file entries made absolute (they were
+    relative to the source file's folder; the copy lives in the run folder)."""
     if isinstance(data, dict):
         out = {}
         for key, value in data.items():
@@ -51,6 +51,12 @@ def _absolute_agents(data: Any, base: Path) -> Any:
                 file, _, cls = value.rpartition(":")
                 if file.endswith(".py") and not Path(file).is_absolute():
                     value = f"{(base / file).resolve()}:{cls}"
+            elif key == "modules" and isinstance(value, list):  # [agents] modules: files too
+                from swarmrt.agent import is_module_path
+
+                value = [str((base / v).resolve())
+                         if isinstance(v, str) and is_module_path(v) and not Path(v).is_absolute()
+                         else v for v in value]
             out[key] = _absolute_agents(value, base)
         return out
     if isinstance(data, list):
@@ -97,22 +103,33 @@ def write_run_start(
     })
 
 
-def summarize_run(run_dir: str | Path, *, force: bool = False) -> dict[str, Any]:
+def summarize_run(run_dir: str | Path, *, force: bool = False,
+                  wall_time_s: float | None = None) -> dict[str, Any]:
     """Rebuild ``summary.json`` of ``run_dir`` from its ``timeseries.csv`` and write it.
 
     The summary holds the metrics of what was recorded (a killed run's last, partial line is
     dropped), ``"complete"`` = every tick of the run was recorded, ``"rebuilt": true`` and
-    ``"recorded_until_s"``. Per-process counters are not in the record and are absent. An
-    existing ``summary.json`` (written by the run itself) is kept unless ``force``.
+    ``"recorded_until_s"``. Per-process counters are not in the record: absent, unless ``force``
+    replaces a ``summary.json`` the run wrote (kept otherwise), whose entries the record cannot
+    give (faults, events, processes, wall time …) are carried over and listed in
+    ``"kept_from_run_summary"``.
     """
     from swarmrt.topology import load_topology
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: no such run folder")
-    if (run_dir / SUMMARY).exists() and not force:
-        raise RunFolderError(f"{run_dir / SUMMARY} exists (the run wrote it); "
-                             "--force rebuilds it from the record")
+    previous: dict[str, Any] = {}
+    if (run_dir / SUMMARY).exists():
+        if not force:
+            raise RunFolderError(f"{run_dir / SUMMARY} exists (the run wrote it); "
+                                 "--force rebuilds it from the record")
+        try:
+            previous = json.loads((run_dir / SUMMARY).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            previous = {}  # unreadable: rebuilt from the record alone
+        if not isinstance(previous, dict):
+            previous = {}
     ts_path, topo_path = run_dir / TIMESERIES, run_dir / TOPOLOGY_COPY
     if not topo_path.exists():
         raise RunFolderError(f"{topo_path} is missing (a run of an older swarmrt, or not a run "
@@ -127,10 +144,18 @@ def summarize_run(run_dir: str | Path, *, force: bool = False) -> dict[str, Any]
     ts = load_timeseries(ts_path)
     complete = len(ts["t"]) == topology.ticks + 1
     extra = {"rebuilt": True, "run_id": info.get("run_id")}
+    if wall_time_s is None and isinstance(previous.get("wall_time_s"), int | float):
+        wall_time_s = previous["wall_time_s"]
     summary = build_summary(run_dir, topology, None, mode=info.get("mode", "unknown"),
-                            clock=info.get("clock", "unknown"), wall_time_s=None,
+                            clock=info.get("clock", "unknown"), wall_time_s=wall_time_s,
                             complete=complete, extra=extra)
     summary["topology"] = info.get("topology")
+    # what the record does not hold (faults, events, processes, real-time figures) is kept from
+    # the summary the run wrote, and listed
+    kept = [k for k in previous if k not in summary]
+    summary.update({k: previous[k] for k in kept})
+    if previous:
+        summary["kept_from_run_summary"] = kept
     write_json_atomic(run_dir / SUMMARY, summary)
     return summary
 
@@ -176,8 +201,10 @@ def build_summary(
     summary.update(run_metrics(ts, topology))
     # the topology exactly as run (after --set/--duration overrides), for `swarmrt report`
     summary["topology_effective"] = topology.model_dump(mode="json")
-    if wall_time_s:
-        summary["real_time_factor"] = topology.sim.duration / wall_time_s
+    if wall_time_s and summary.get("recorded_until_s") is not None:
+        # simulated seconds recorded per wall second: an interrupted run covered less than
+        # sim.duration in that wall time
+        summary["real_time_factor"] = summary["recorded_until_s"] / wall_time_s
     if extra:
         summary.update(extra)
     return summary

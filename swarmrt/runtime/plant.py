@@ -457,9 +457,11 @@ class PlantProcess:
 
 def add_plant_args(p: argparse.ArgumentParser) -> None:
     """The flags of every plant process (the simulated one, the ROS 2 one)."""
-    p.add_argument("--start-timeout", type=float, default=30.0)
-    p.add_argument("--stall-timeout", type=float, default=DEFAULT_STALL_TIMEOUT_S,
-                   help="lockstep: end the run (exit 5) when a tick waits this long [s]; 0: never")
+    p.add_argument("--start-timeout", type=float, default=30.0, metavar="S",
+                   help="seconds to wait for every robot and the supervisor (default 30)")
+    p.add_argument("--stall-timeout", type=float, default=DEFAULT_STALL_TIMEOUT_S, metavar="S",
+                   help="lockstep: end the run (exit 5) when a tick waits this long "
+                        f"(default {DEFAULT_STALL_TIMEOUT_S:g}; 0: never)")
     p.add_argument("--membership", choices=["liveliness", "launcher"], default="liveliness",
                    help="who says a robot's process is gone: its liveliness token (default), or "
                         "the launcher that started it (swarmrt up), relayed by the supervisor")
@@ -474,8 +476,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="swarmrt plant",
                                 description="Run the simulated plant on Zenoh.")
     add_common_args(p)
-    p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
+                   help="run folder: timeseries.csv is written here")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="the run's clock; the same for every role (default lockstep)")
     add_plant_args(p)
     ns = p.parse_args(argv)
     check_plant_args(p, ns)

@@ -35,7 +35,7 @@ from swarmrt.chaos import crash_schedule
 from swarmrt.linkfault import FaultyLinks, fault_summary, sum_link_counters
 from swarmrt.messages import BadMessage
 from swarmrt.recorder import TIMESERIES
-from swarmrt.run import SUMMARY, build_summary, write_json_atomic
+from swarmrt.run import RUN_INFO, SUMMARY, build_summary, write_json_atomic, write_run_start
 from swarmrt.runtime.proc import (
     add_common_args,
     exit_now,
@@ -349,8 +349,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="swarmrt supervisor",
                                 description="Supervise a swarm run on Zenoh.")
     add_common_args(p)
-    p.add_argument("--run-dir", type=Path, required=True)
-    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
+                   help="run folder: summary.json (and, with the plant, timeseries.csv)")
+    p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="the run's clock; the same for every role (default lockstep)")
     p.add_argument("--membership", choices=["liveliness", "launcher"], default="liveliness",
                    help="launcher: relay the launcher's exit lines (standard input) to the run")
     ns = p.parse_args(argv)
@@ -358,6 +360,9 @@ def main(argv: list[str] | None = None) -> int:
     install_stop_handlers(stop)
     watch_parent(stop)
     topo = load_topology(ns.topology, ns.overrides, faults=ns.faults)
+    if not (ns.run_dir / RUN_INFO).exists():  # started by hand, not by `swarmrt up`: for summarize
+        write_run_start(ns.run_dir, topo, ns.topology, mode="up", clock=ns.clock,
+                        overrides=ns.overrides, run_id=ns.run_id)
     proc = SupervisorProcess(topo, ns.topology, ns.run_id, ns.run_dir, zenoh_options(ns), ns.clock,
                              stop, membership=ns.membership)
     return proc.run()

@@ -32,6 +32,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from swarmrt.agent import AgentError
 from swarmrt.bus import Bus, Message, Topic, cmd_topic, estimate_topic, pose_topic
 from swarmrt.node import RobotNode
 
@@ -143,15 +144,15 @@ class RobotTicker:
         k, t, pose = pend
         first = not self._started
         if first:
-            if self.rejoin:
-                # a restarted robot listens (up to REJOIN_WAIT_S) before it speaks again
-                if not self._heard and time.monotonic() - self.born < REJOIN_WAIT_S:
-                    return False
-                z0 = self.node.agent.rejoin(pose, self._heard)
-            else:
+            if self.rejoin and not self._heard and time.monotonic() - self.born < REJOIN_WAIT_S:
+                return False  # a restarted robot listens (up to REJOIN_WAIT_S) before it speaks
+            try:
                 # tick −1: every robot publishes its initial message when the run starts (a
                 # robot that joins late publishes it as tick k−1 of the first tick it sees)
-                z0 = self.node.agent.initial_message(pose)
+                z0 = (self.node.agent.rejoin(pose, self._heard) if self.rejoin
+                      else self.node.agent.initial_message(pose))
+            except Exception as exc:  # the agent's own code: name the robot (and the tick)
+                raise AgentError(self.id, -1, exc) from exc
             self._started = True
             self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k - 1,
                                                "z": tuple(z0)})
@@ -163,7 +164,10 @@ class RobotTicker:
                 live = self._live = [j for j, e in self.expected.items() if e]
             if not self.node.complete(k, live):
                 return False
-        out = self.node.step(k, t, pose)
+        try:
+            out = self.node.step(k, t, pose)
+        except Exception as exc:
+            raise AgentError(self.id, k, exc) from exc
         self._pending = None
         self._last_k = k
         self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k,
