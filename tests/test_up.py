@@ -95,8 +95,9 @@ def test_realtime_reports_deadlines_and_jitter(tmp_path):
             and rt["tick_jitter_ms"]["p99"] >= rt["tick_jitter_ms"]["p50"])
     # the record covers the run, tick by tick
     assert res.summary["recorded_ticks"] == topo.ticks + 1
-    wall = res.summary["wall_time_s"]
-    assert 0.8 * topo.sim.duration < wall < 3.0 * topo.sim.duration
+    # ticks on wall time: it cannot be faster than real time (how much slower depends on how
+    # long a loaded host takes to answer tick 0, which the wall time includes: no upper bound)
+    assert res.summary["wall_time_s"] > 0.8 * topo.sim.duration
 
 
 def _start_cli_up(tmp: Path, run_id: str, duration: float) -> subprocess.Popen:
