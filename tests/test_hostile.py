@@ -9,9 +9,9 @@ It then checks that
   no log holds a traceback, and no process is left in the OS process table;
 * every hostile message was counted, exactly, by every process that could hear it: per process,
   ``dropped_bad`` and ``dropped_stale`` equal what the subscriptions let through (a robot hears its
-  pose key, its in-neighbours' estimate keys and the control key; the plant every cmd key; the
-  supervisor the clock, event and stats keys) and the genuine ``received`` counts are those of a
-  clean run;
+  pose key, its in-neighbours' estimate keys and the control key; the plant every cmd key and the
+  control key; the supervisor the clock, event and stats keys) and the genuine ``received``
+  counts are those of a clean run;
 * the trajectories are bit-identical to ``swarmrt sim`` of the same topology.
 
 What is *not* sent: a message with the right id on the right key and a tick the receiver could
@@ -312,7 +312,9 @@ def expected_counts(topo: Topology, run: str, forged: Forged) -> dict[str, dict[
         heard = [keys.pose(run, rid), keys.control(run), *(keys.estimate(run, j) for j in inn[rid])]
         out[rid] = {"dropped_bad": sum(forged.bad[k] for k in heard),
                     "dropped_stale": sum(forged.stale[k] for k in heard)}
+    # the plant of `swarmrt up` hears the control key too (the launcher's member_exit orders)
     cmd_keys = [k for k in {*forged.bad, *forged.stale} if k.endswith("/cmd")]
+    cmd_keys.append(keys.control(run))
     out["plant"] = {"dropped_bad": sum(forged.bad[k] for k in cmd_keys),
                     "dropped_stale": sum(forged.stale[k] for k in cmd_keys)}
     sup = [k for k in {*forged.bad, *forged.stale}

@@ -148,9 +148,11 @@ class PlantProcess:
         self.q.put(("alive", (keys.last_chunk(str(sample.key_expr)), sample.kind)))
 
     def _on_control(self, topic: Topic, m: Message) -> None:
-        if m["what"] == "member_exit" and m["robot"] in self.plant.poses:
-            self.q.put(("exit", m["robot"]))
-        # the supervisor's other orders (stop) are for the robots: the plant ends on its own
+        if m["what"] == "member_exit":
+            if m["robot"] in self.plant.poses:
+                self.q.put(("exit", m["robot"]))
+        elif m["what"] != "stop":  # "stop" is for the robots: the plant ends on its own
+            self.counters["dropped_bad"] += 1  # the only orders, as for a robot
 
     def run(self) -> int:
         import zenoh
