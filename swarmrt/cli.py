@@ -43,6 +43,21 @@ ReportFlag = Annotated[
     bool,
     typer.Option("--report", help="At the end, write figures and report.md into the run folder"),
 ]
+RecordOpt = Annotated[
+    list[str] | None,
+    typer.Option("--record", help="At the end, also write the record as mcap, rosbag2 or "
+                 "parquet into the run folder (repeatable; as `swarmrt export`)"),
+]
+
+
+def _check_record(formats: list[str] | None) -> list[str]:
+    """``--record`` values, checked before anything runs."""
+    from swarmrt.export import FORMATS
+
+    for fmt in formats or ():
+        if fmt not in FORMATS:
+            raise fail(f"--record {fmt!r}: use one of {', '.join(FORMATS)}")
+    return list(formats or ())
 
 
 def fail(message: str, code: int = EXIT_INVALID) -> typer.Exit:
@@ -139,6 +154,7 @@ def sim(
     report_: ReportFlag = False,
     monitor: MonitorOpt = None,
     monitor_every: MonitorEveryOpt = 1,
+    record: RecordOpt = None,
 ) -> None:
     """Run the scenario in one process (the reference for every other runtime)."""
     from contextlib import ExitStack
@@ -156,6 +172,7 @@ def sim(
         raise fail(f"{crash[0].kind} faults stop and restart robot processes; "
                    "run them with `swarmrt up`")
     mode = _monitor_mode(monitor, monitor_every)
+    formats = _check_record(record)
     run_dir = out or default_run_dir(topo)
     started = time.perf_counter()
     show = progress and sys.stderr.isatty()
@@ -184,6 +201,8 @@ def sim(
     console.print(f"run folder: {result.run_dir}", highlight=False)
     if report_:
         write_report(result.run_dir, topo)
+    for fmt in formats:
+        write_export(result.run_dir, fmt)
 
 
 def fault_line(summary: dict) -> str:
@@ -309,6 +328,7 @@ def up(
         help="Watch the swarm in Rerun: save (RUN/monitor.rrd), spawn, web, connect=URL")] = None,
     monitor_every: Annotated[int, typer.Option(help="Monitor: log every n-th tick")] = 1,
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+    record: RecordOpt = None,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
@@ -320,6 +340,7 @@ def up(
 
     if clock not in ("lockstep", "realtime"):
         raise fail(f"--clock {clock!r}: use lockstep or realtime")
+    formats = _check_record(record)
     overrides = list(set_ or [])
     if duration is not None:
         overrides.append(f"sim.duration={duration!r}")
@@ -380,6 +401,9 @@ def up(
         if report:
             write_report(result.run_dir, topo)
     console.print(f"run folder: {result.run_dir} (run id {result.run_id})", highlight=False)
+    if result.summary is not None:  # a failed run's record too: every row it made
+        for fmt in formats:
+            write_export(result.run_dir, fmt)
     if result.error:
         raise fail(result.error, code=1)
 
@@ -526,6 +550,40 @@ def summarize(
     )
 
 
+FormatOpt = Annotated[str, typer.Option(
+    "--format", help="mcap (one .mcap file, Foxglove), rosbag2 (a folder for `ros2 bag`), "
+    "parquet (one table, the CSV's columns)")]
+
+
+@app.command(name="export")
+def export_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="Run folder written by swarmrt sim/up")],
+    format_: FormatOpt = "mcap",
+    out: Annotated[Path | None, typer.Option(help=(
+        "Where to write (default: RUN_DIR/recording.mcap, RUN_DIR/rosbag2/, "
+        "RUN_DIR/timeseries.parquet)"))] = None,
+    distro: Annotated[str, typer.Option(
+        help="ROS 2 distribution of the message definitions: jazzy or humble")] = "jazzy",
+) -> None:
+    """Write a run's record (timeseries.csv) as MCAP, a rosbag2 folder or Parquet: ROS 2
+    messages of standard types on simulation time (see swarmrt/export.py). A killed run exports
+    every complete row."""
+    write_export(run_dir, format_, out, distro)
+
+
+def write_export(run_dir: Path, fmt: str, out: Path | None = None, distro: str = "jazzy") -> Path:
+    """:func:`swarmrt.export.export_run` for the commands (``export``, ``--record`` on sim/up):
+    prints what was written; a one-line error and exit 2 when it cannot."""
+    from swarmrt.export import ExportError, export_run
+
+    try:
+        path = export_run(run_dir, fmt, out, distro)
+    except ExportError as exc:
+        raise fail(str(exc)) from None
+    console.print(f"{fmt}: {path}", highlight=False, markup=False)
+    return path
+
+
 @app.command()
 def sweep(
     topology: TopologyArg,
@@ -547,8 +605,7 @@ def sweep(
     progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
 ) -> None:
     """Run a parameter sweep and write sweep.json, sweep.csv and plots (see swarmrt/sweep.py)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
+    from swarmrt.console import count_progress
     from swarmrt.sweep import SweepError, run_sweep
 
     if runtime not in ("sim", "up"):
@@ -556,18 +613,12 @@ def sweep(
     topo = load_or_exit(topology, set_)
     folder = out or Path("runs") / f"sweep-{time.strftime('%Y%m%d-%H%M%S')}-{topo.name}"
     show = progress and sys.stderr.isatty()
-    bar = Progress(TextColumn("[bold]sweep"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
-                   console=err_console, transient=True, disable=not show)
-    with bar:
-        task = bar.add_task("sweep", total=None, last="")
+    with count_progress(err_console, "sweep", show) as update:
 
         def on_done(done: int, total: int, run) -> None:
             status = "ok" if run.ok else f"FAILED: {run.error}"
-            bar.update(task, completed=done, total=total, last=f"#{run.index} {status}")
-            if not show:
-                err_console.print(f"[{done}/{total}] run {run.index} {run.params} {status}",
-                                  highlight=False, markup=False)
+            update(done, total, f"run {run.index} {run.params} {status}" if not show
+                   else f"#{run.index} {status}")
 
         try:
             result = run_sweep(topology, param or [], faults=fault or [], sets=set_ or [],
@@ -608,23 +659,16 @@ def experiments(
 ) -> None:
     """Run the paper's experiments (experiments/*.toml) and write the report with a verdict per
     claim: OUT/README.md and its figures (see swarmrt/experiments.py)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
+    from swarmrt.console import count_progress
     from swarmrt.experiments import ExperimentError, run_experiments
 
     if runtime not in ("sim", "up"):
         raise fail(f"--runtime {runtime!r}: use sim or up")
     show = progress and sys.stderr.isatty()
-    bar = Progress(TextColumn("[bold]experiments"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
-                   console=err_console, transient=True, disable=not show)
-    with bar:
-        task = bar.add_task("experiments", total=None, last="")
+    with count_progress(err_console, "experiments", show) as update:
 
         def on_done(done: int, total: int, label: str) -> None:
-            bar.update(task, completed=done, total=total, last=label[:60])
-            if not show:
-                err_console.print(f"[{done}/{total}] {label}", highlight=False, markup=False)
+            update(done, total, label[:60] if show else label)
 
         try:
             res = run_experiments(

@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from swarmrt.topology import Topology
@@ -84,5 +92,52 @@ def sim_progress(console: Console, label: str, total_s: float, enabled: bool) ->
 
         def update(k: int, ticks: int) -> None:
             prog.update(task, completed=total_s * k / max(ticks, 1))
+
+        yield update
+
+
+def eta_s(done: int, total: int, elapsed_s: float) -> float | None:
+    """Seconds left when ``done`` of ``total`` jobs took ``elapsed_s``: the mean time per finished
+    job times the jobs left (None before the first one finishes)."""
+    if done <= 0 or total < done:
+        return None
+    return elapsed_s / done * (total - done)
+
+
+def clock_text(seconds: float | None) -> str:
+    """``h:mm:ss`` (``-:--:--`` when unknown), as rich's time columns print it."""
+    if seconds is None:
+        return "-:--:--"
+    s = round(seconds)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+@contextmanager
+def count_progress(console: Console, label: str, enabled: bool
+                   ) -> Iterator[Callable[[int, int, str], None]]:
+    """Progress over a count of jobs (sweep runs, experiment runs): yields ``update(done, total,
+    last)``. A bar with done/total, the last job's label, elapsed and remaining time; when not
+    enabled (not a terminal), one line per finished job with the same figures. Remaining = the
+    mean time per finished job of the current batch × its jobs left (``done`` starting again, as
+    the experiments' second batch does, starts a batch at the previous one's last job)."""
+    prog = Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                    TextColumn("{task.fields[left]} left"),
+                    console=console, transient=True, disable=not enabled)
+    start = time.perf_counter()
+    batch = {"t0": start, "last": start, "done": 0}
+    with prog:
+        task = prog.add_task(label, total=None, last="", left=clock_text(None))
+
+        def update(done: int, total: int, last: str) -> None:
+            now = time.perf_counter()
+            if done < batch["done"]:
+                batch["t0"] = batch["last"]
+            batch["done"], batch["last"] = done, now
+            left = clock_text(eta_s(done, total, now - batch["t0"]))
+            prog.update(task, completed=done, total=total, last=last, left=left)
+            if not enabled:
+                console.print(f"[{done}/{total}] {last} ({clock_text(now - start)} elapsed, "
+                              f"{left} left)", highlight=False, markup=False)
 
         yield update
