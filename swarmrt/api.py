@@ -183,6 +183,19 @@ class Result:
                 figs[name] = fig
         return figs
 
+    def export(self, path: str | Path, format: str = "mcap", distro: str = "jazzy") -> Path:
+        """Write the run as ``swarmrt export --format FORMAT`` does (``mcap``, ``rosbag2``,
+        ``parquet``) to ``path``; returns it. Raises :class:`SwarmrtError`."""
+        from swarmrt.export import ExportError, RunRecord, export_record
+
+        ts = {str(c): self.timeseries[c].to_numpy() for c in self.timeseries.columns}
+        record = RunRecord(ts, self.scenario.topology, self.summary,
+                           self.files[TOPOLOGY_COPY].decode("utf-8"))
+        try:
+            return export_record(record, format, path, distro)
+        except ExportError as exc:
+            raise SwarmrtError(str(exc)) from None
+
     def save(self, directory: str | Path) -> Path:
         """Write the run folder (``timeseries.csv``, ``summary.json``, ``topology.toml``,
         ``run.json``) into ``directory``, byte for byte the run's; returns its path."""

@@ -121,6 +121,21 @@ def test_out_keeps_the_folder_and_save_writes_it(tmp_path):
     # the saved folder is a run folder for the other commands
     r = _cli("summarize", str(saved), "--force")
     assert r.returncode == 0 and "complete: true" in r.stdout, r.stderr
+    # export from memory = export of the folder
+    r = _cli("export", str(tmp_path / "run"), "--format", "mcap")
+    assert r.returncode == 0, r.stderr
+    mine = kept.export(tmp_path / "mine.mcap")
+    assert _mcap_messages(mine) == _mcap_messages(tmp_path / "run" / "recording.mcap")
+    kept.export(tmp_path / "t.parquet", format="parquet")
+    with pytest.raises(swarmrt.SwarmrtError, match="--format 'bag'"):
+        kept.export(tmp_path / "x", format="bag")
+
+
+def _mcap_messages(path: Path) -> list[tuple[str, int, bytes]]:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as fh:
+        return [(c.topic, m.log_time, m.data) for _s, c, m in make_reader(fh).iter_messages()]
 
 
 def test_figures_are_figures_and_nothing_is_written(no_disk):
