@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from swarmrt.export import read_parquet, write_parquet
+from swarmrt.export import read_parquet, read_run, write_parquet
 from swarmrt.metrics import load_timeseries
 from swarmrt.sim import run_sim
 from swarmrt.topology import load_topology
@@ -56,7 +56,7 @@ def main() -> None:
         run = Path(tmp)
         run_sim(load_topology(args.topology, [f"sim.duration={args.duration!r}"]), run)
         csv, pq = run / "timeseries.csv", run / "timeseries.parquet"
-        write_parquet(run, pq)
+        write_parquet(read_run(run), pq)
         readers: dict[str, Callable[[], Any]] = {
             "CSV, load_timeseries (numpy.loadtxt)": lambda: load_timeseries(csv),
             "CSV, pandas.read_csv": lambda: pd.read_csv(csv, dtype=np.float64),
@@ -79,13 +79,16 @@ def main() -> None:
               f"CSV {csv.stat().st_size / 1e6:.2f} MB, Parquet {pq.stat().st_size / 1e6:.2f} MB; "
               f"median of {args.runs} reads each")
         print()
-        print("| reader | wall [ms] | CPU [ms] | CSV (load_timeseries) / this |")
-        print("|---|---:|---:|---:|")
-        base = statistics.median(w for w, _ in times[next(iter(readers))])
+        print("| reader | wall [ms] | CPU [ms] | load_timeseries / this, wall | … CPU |")
+        print("|---|---:|---:|---:|---:|")
+        first = times[next(iter(readers))]
+        base_w = statistics.median(w for w, _ in first)
+        base_c = statistics.median(c for _, c in first)
         for name, ts in times.items():
             w = statistics.median(x for x, _ in ts)
             c = statistics.median(y for _, y in ts)
-            print(f"| {name} | {1e3 * w:.1f} | {1e3 * c:.1f} | {base / w:.1f}× |")
+            print(f"| {name} | {1e3 * w:.1f} | {1e3 * c:.1f} | {base_w / w:.1f}× | "
+                  f"{base_c / c:.1f}× |")
 
 
 if __name__ == "__main__":

@@ -324,3 +324,13 @@ def test_a_killed_up_run_exports_every_complete_row(tmp_path):
     import pyarrow.parquet as pq
 
     assert pq.read_table(run_dir / "timeseries.parquet").num_rows == complete
+
+
+def test_the_read_benchmark_runs():
+    """benchmarks/parquet_read.py (the README's figure) still runs: a smoke test, no timing."""
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "parquet_read.py"),
+                        "--duration", "1", "--runs", "1"], capture_output=True, text=True,
+                       timeout=240)
+    assert r.returncode == 0, r.stderr
+    assert "101 rows × 46 columns" in r.stdout
+    assert "| Parquet, read_parquet (pyarrow) |" in r.stdout
