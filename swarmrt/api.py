@@ -86,9 +86,9 @@ class Scenario:
     def robot_ids(self) -> list[str]:
         return self.topology.robot_ids
 
-    def with_faults(self, faults: Iterable[str]) -> Scenario:
+    def with_faults(self, faults: str | Iterable[str]) -> Scenario:
         """This scenario with ``--fault`` strings added (validated; :class:`SwarmrtError`)."""
-        extra = tuple(faults)
+        extra = _strings(faults)
         if not extra:
             return self
         return _load(self.path, self.overrides, self.faults + extra)
@@ -125,10 +125,15 @@ def override_strings(overrides: Mapping[str, Any], duration: float | None = None
     return out
 
 
-def _load(path: Path, overrides: Iterable[str], faults: Iterable[str]) -> Scenario:
+def _strings(items: str | Iterable[str]) -> tuple[str, ...]:
+    """A ``--fault`` string or several (one string is one fault, not its characters)."""
+    return (items,) if isinstance(items, str) else tuple(items)
+
+
+def _load(path: Path, overrides: Iterable[str], faults: str | Iterable[str]) -> Scenario:
     from swarmrt.faults import fault_warnings
 
-    ov, fl = tuple(overrides), tuple(faults)
+    ov, fl = tuple(overrides), _strings(faults)
     try:
         topo = load_topology(path, ov, fl, agents=True)
     except TopologyError as exc:
@@ -138,7 +143,7 @@ def _load(path: Path, overrides: Iterable[str], faults: Iterable[str]) -> Scenar
     return Scenario(topo, path, ov, fl)
 
 
-def load(path: str | Path, *, duration: float | None = None, faults: Iterable[str] = (),
+def load(path: str | Path, *, duration: float | None = None, faults: str | Iterable[str] = (),
          **overrides: Any) -> Scenario:
     """Read and validate a scenario file, as ``swarmrt validate PATH --set … --fault …``.
 
@@ -149,7 +154,7 @@ def load(path: str | Path, *, duration: float | None = None, faults: Iterable[st
     return _load(Path(path), override_strings(overrides, duration), faults)
 
 
-def _scenario(scenario: Scenario | str | Path, faults: Iterable[str]) -> Scenario:
+def _scenario(scenario: Scenario | str | Path, faults: str | Iterable[str]) -> Scenario:
     sc = scenario if isinstance(scenario, Scenario) else load(scenario)
     return sc.with_faults(faults)
 
@@ -219,7 +224,7 @@ def _result(scenario: Scenario, run_dir: Path, keep: bool) -> Result:
 
 
 def simulate(scenario: Scenario | str | Path, out: str | Path | None = None, *,
-             faults: Iterable[str] = (), progress: Progress | None = None) -> Result:
+             faults: str | Iterable[str] = (), progress: Progress | None = None) -> Result:
     """Run ``scenario`` in this process, as ``swarmrt sim``; ``out=None`` leaves nothing on disk.
 
     ``faults``: more ``--fault`` strings for this run. Raises :class:`SwarmrtError`.
@@ -245,7 +250,7 @@ def simulate(scenario: Scenario | str | Path, out: str | Path | None = None, *,
 
 
 def up(scenario: Scenario | str | Path, out: str | Path | None = None, *,
-       faults: Iterable[str] = (), clock: str = "lockstep", run_id: str | None = None,
+       faults: str | Iterable[str] = (), clock: str = "lockstep", run_id: str | None = None,
        start_timeout: float = 30.0, progress: UpProgress | None = None) -> Result:
     """Run ``scenario`` as OS processes over Zenoh, as ``swarmrt up`` (a private router on a free
     loopback port); ``out=None`` leaves nothing on disk. Raises :class:`SwarmrtError` when the

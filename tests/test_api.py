@@ -107,8 +107,9 @@ def test_a_missing_file_and_a_crash_in_sim(tmp_path):
 
 
 def test_out_keeps_the_folder_and_save_writes_it(tmp_path):
-    sc = swarmrt.load(TRIANGLE, duration=1, estimator={"gamma": 5}, faults=["loss rate=0.2"])
+    sc = swarmrt.load(TRIANGLE, duration=1, estimator={"gamma": 5}, faults="loss rate=0.2")
     assert sc.topology.estimator.gamma == 5 and sc.duration == 1
+    assert sc.faults == ("loss rate=0.2",) and len(sc.topology.faults) == 1
     kept = swarmrt.simulate(sc, out=tmp_path / "run")
     assert kept.run_dir == tmp_path / "run"
     assert kept.summary == json.loads((tmp_path / "run" / "summary.json").read_text())
