@@ -21,9 +21,10 @@ message per recorded row on every topic but ``/events``:
 * ``/<id>/odom`` nav_msgs/Odometry: the true pose <id>.x, .y, .theta; twist = the command
   <id>.v, .omega (what the plant applies);
 * ``/<id>/cmd_vel`` geometry_msgs/TwistStamped: <id>.v, <id>.omega;
-* ``/<id>/estimate`` geometry_msgs/PoseStamped: <id>.est_x, .est_y, .est_theta (a follower's
-  estimate of the leader's pose), and ``/<id>/estimate/twist`` geometry_msgs/TwistStamped:
-  <id>.est_v, .est_omega;
+* ``/<id>/leader_estimate`` nav_msgs/Odometry: a follower's estimate of the leader, pose
+  <id>.est_x, .est_y, .est_theta and twist <id>.est_v, .est_omega (child frame
+  ``<id>/leader_estimate``) — the topic and type of the live ROS 2 mirror
+  (:mod:`swarmrt.ros2.mirror`), so one Foxglove layout shows both;
 * ``/<id>/diag/<key>`` std_msgs/Float64: every other diagnostic column (``S``, ``guard``, a custom
   agent's keys);
 * ``/events`` std_msgs/String, JSON: each scheduled fault at its first instant, and the run's
@@ -68,8 +69,8 @@ FORMATS = ("mcap", "rosbag2", "parquet")
 DEFAULT_NAMES = {"mcap": "recording.mcap", "rosbag2": "rosbag2", "parquet": "timeseries.parquet"}
 WORLD = "world"
 FLOAT64 = "std_msgs/msg/Float64"
-EST_POSE = ("est_x", "est_y", "est_theta")
-EST_TWIST = ("est_v", "est_omega")
+#: diagnostic keys of a follower's estimate of the leader, as /<id>/leader_estimate
+ESTIMATE = ("est_x", "est_y", "est_theta", "est_v", "est_omega")
 
 
 class ExportError(ValueError):
@@ -194,19 +195,20 @@ def channels(record: RunRecord) -> list[tuple[str, str]]:
     for rid in record.topology.robot_ids:
         out += [(f"/{rid}/odom", m.ODOMETRY), (f"/{rid}/cmd_vel", m.TWIST_STAMPED)]
         diag = record.diag_keys(rid)
-        if all(k in diag for k in EST_POSE):
-            out.append((f"/{rid}/estimate", m.POSE_STAMPED))
-        if all(k in diag for k in EST_TWIST):
-            out.append((f"/{rid}/estimate/twist", m.TWIST_STAMPED))
+        if _has_estimate(diag):
+            out.append((f"/{rid}/leader_estimate", m.ODOMETRY))
         out += [(f"/{rid}/diag/{k}", FLOAT64) for k in _plain_diag(diag)]
     out.append(("/events", m.STRING))
     return out
 
 
+def _has_estimate(diag: list[str]) -> bool:
+    return all(k in diag for k in ESTIMATE)
+
+
 def _plain_diag(diag: list[str]) -> list[str]:
-    est = set(EST_POSE) if all(k in diag for k in EST_POSE) else set()
-    est |= set(EST_TWIST) if all(k in diag for k in EST_TWIST) else set()
-    return [k for k in diag if k not in est]
+    """The diagnostic keys written as ``/<id>/diag/<key>`` (all but a whole estimate's)."""
+    return [k for k in diag if not (_has_estimate(diag) and k in ESTIMATE)]
 
 
 def events(record: RunRecord) -> list[tuple[float, dict[str, Any]]]:
@@ -241,6 +243,7 @@ def ros_messages(record: RunRecord, distro: str = "jazzy"
     ts = record.ts
     ids = record.topology.robot_ids
     diag = {rid: record.diag_keys(rid) for rid in ids}
+    estimate = {rid: _has_estimate(diag[rid]) for rid in ids}
     plain = {rid: _plain_diag(diag[rid]) for rid in ids}
     col = {name: values.tolist() for name, values in ts.items()}  # Python floats, same bits
     pending = events(record)
@@ -267,14 +270,10 @@ def ros_messages(record: RunRecord, distro: str = "jazzy"
             yield f"/{rid}/odom", ns, m.cdr(store, m.odometry(store, ns, WORLD, body,
                                                                 *pose(rid), v, w))
             yield f"/{rid}/cmd_vel", ns, m.cdr(store, m.twist_stamped(store, ns, body, v, w))
-            if all(k in diag[rid] for k in EST_POSE):
-                ex, ey, eth = (col[f"{rid}.{k}"][n] for k in EST_POSE)
-                yield f"/{rid}/estimate", ns, m.cdr(store, m.pose_stamped(store, ns, WORLD,
-                                                                           ex, ey, eth))
-            if all(k in diag[rid] for k in EST_TWIST):
-                ev_, ew = (col[f"{rid}.{k}"][n] for k in EST_TWIST)
-                yield f"/{rid}/estimate/twist", ns, m.cdr(store, m.twist_stamped(
-                    store, ns, f"{rid}/leader_estimate", ev_, ew))
+            if estimate[rid]:
+                est = (col[f"{rid}.{k}"][n] for k in ESTIMATE)
+                yield f"/{rid}/leader_estimate", ns, m.cdr(store, m.odometry(
+                    store, ns, WORLD, f"{rid}/leader_estimate", *est))
             for k in plain[rid]:
                 yield f"/{rid}/diag/{k}", ns, m.cdr(store, float64(store, col[f"{rid}.{k}"][n]))
 

@@ -33,15 +33,14 @@ ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
 FAULTS = ["loss links=* rate=0.3", "impulse robot=R0 at=0.5 dx=1"]
 
-ODOM, TWIST, POSE = "nav_msgs/msg/Odometry", "geometry_msgs/msg/TwistStamped", \
-    "geometry_msgs/msg/PoseStamped"
+ODOM, TWIST = "nav_msgs/msg/Odometry", "geometry_msgs/msg/TwistStamped"
 # the triangle's channels, written out (not derived from the exporter's code)
 TRIANGLE_TOPICS = {
     "/clock": "rosgraph_msgs/msg/Clock", "/tf": "tf2_msgs/msg/TFMessage", "/reference/odom": ODOM,
     "/R0/odom": ODOM, "/R0/cmd_vel": TWIST, "/R0/diag/S": "std_msgs/msg/Float64",
     **{k: v for r in ("R1", "R2", "R3") for k, v in {
-        f"/{r}/odom": ODOM, f"/{r}/cmd_vel": TWIST, f"/{r}/estimate": POSE,
-        f"/{r}/estimate/twist": TWIST, f"/{r}/diag/guard": "std_msgs/msg/Float64"}.items()},
+        f"/{r}/odom": ODOM, f"/{r}/cmd_vel": TWIST, f"/{r}/leader_estimate": ODOM,
+        f"/{r}/diag/guard": "std_msgs/msg/Float64"}.items()},
     "/events": "std_msgs/msg/String",
 }
 
@@ -142,13 +141,12 @@ def check_mcap(mcap_path: Path, csv_path: Path, topics: dict[str, str],
                 elif kind == "cmd_vel":
                     _check_stamp(m.header, ns, f"{rid}/base_link", where)
                     _check_twist(m.twist, r[f"{rid}.v"], r[f"{rid}.omega"], where)
-                elif kind == "estimate":
+                elif kind == "leader_estimate":
                     _check_stamp(m.header, ns, "world", where)
-                    _check_pose(m.pose, r[f"{rid}.est_x"], r[f"{rid}.est_y"],
+                    assert m.child_frame_id == f"{rid}/leader_estimate", where
+                    _check_pose(m.pose.pose, r[f"{rid}.est_x"], r[f"{rid}.est_y"],
                                 r[f"{rid}.est_theta"], where)
-                elif kind == "estimate/twist":
-                    _check_stamp(m.header, ns, f"{rid}/leader_estimate", where)
-                    _check_twist(m.twist, r[f"{rid}.est_v"], r[f"{rid}.est_omega"], where)
+                    _check_twist(m.twist.twist, r[f"{rid}.est_v"], r[f"{rid}.est_omega"], where)
                 elif kind.startswith("diag/"):
                     assert _same(m.data, r[f"{rid}.{kind[5:]}"]), where
                 else:
