@@ -171,7 +171,8 @@ def test_up_gives_the_simulators_record_and_leaves_nothing(no_disk):
 def test_mypy_strict_on_the_api_and_its_example(tmp_path):
     """mypy --strict passes on swarmrt/api.py and docs/api_example.py — and does see the types
     (a misuse in a third file is reported, so the lazy ``swarmrt.simulate`` is not ``Any``)."""
-    bad = tmp_path / "misuse.py"
+    # a module name of its own: mypy's cache (shared, for speed) is keyed by module name
+    bad = tmp_path / f"misuse_{uuid.uuid4().hex[:12]}.py"
     bad.write_text("import swarmrt\n\n"
                    "n: int = swarmrt.simulate('x')\n"
                    "swarmrt.load(3.5)\n")
