@@ -247,6 +247,8 @@ def test_bad_input_is_one_line(run_dir, tmp_path):
         (["export", str(run_dir), "--format", "rosbag2", "--out", str(tmp_path)],
          "is not a rosbag2 folder"),
         (["export", str(run_dir), "--out", str(tmp_path)], "is a folder"),
+        (["sim", str(TRIANGLE), "--record", "bag", "--out", str(tmp_path / "r")],
+         "--record 'bag': use one of mcap, rosbag2, parquet"),
     ]
     for args, text in cases:
         r = _cli(*args)
