@@ -5,8 +5,13 @@ leader's state if pinned); ``centralized`` — the leader's state read directly 
 ``consensus`` — the mean of the neighbours' actual offset-free poses (baseline, no estimator).
 
 Tracking law (``[follower] controller``): ``pd`` — eqs. (61) + (69) with the named 1/Ω guard;
-``p`` — the same with K2 = 0 (ablation); ``kanayama`` — the non-singular Kanayama law.
-Ω̇ and u̇_y of eq. (69) are one-step backward differences (zero on the first tick).
+``p`` — the same with K2 = 0 (ablation); ``kanayama`` — the non-singular Kanayama law;
+``lookahead`` — a look-ahead point tracking the goal (ours, non-singular).
+The Ω of (69) is ``[follower] omega``: ``estimate`` (the paper's ω̂ − Hθ̃, i.e. θ̂̇_i) or ``own``
+(the follower's ω_i from (61)). Ω̇ and u̇_y of eq. (69) are one-step backward differences (zero
+on the first tick). Every law's command is clipped at ``[follower] v_max, omega_max``
+(:meth:`swarmrt.topology.FollowerSection.limits`); the ``sat`` diagnostic is 1 on a tick where a
+limit acted.
 
 Neighbours: the follower uses whatever its host delivers in ``obs.inputs`` — a_i0 = 1 (pinned)
 iff the leader's id is in the inputs, a_ij = 1 for every other id there, taken in the topology's
@@ -29,7 +34,14 @@ from swarmrt.control.estimator import (
     euler_update,
     unicycle_rate,
 )
-from swarmrt.control.follower import angular_law, formation_error, kanayama_law, pd_velocity_law
+from swarmrt.control.follower import (
+    angular_law,
+    clip_command,
+    formation_error,
+    kanayama_law,
+    lookahead_law,
+    pd_velocity_law,
+)
 from swarmrt.control.kinematics import Pose
 
 _ZERO5: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -37,7 +49,7 @@ _ZERO5: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 @register_agent("follower")
 class FollowerAgent(Agent):
-    diag_keys = ("est_x", "est_y", "est_theta", "est_v", "est_omega", "guard")
+    diag_keys = ("est_x", "est_y", "est_theta", "est_v", "est_omega", "guard", "sat")
 
     def __init__(self, robot, topology):
         super().__init__(robot, topology)
@@ -56,6 +68,9 @@ class FollowerAgent(Agent):
         self._k1, self._k2, self._k3 = fol.k1, (0.0 if fol.controller == "p" else fol.k2), fol.k3
         self._kx, self._ky, self._kth = fol.kx, fol.ky, fol.ktheta
         self._guard = fol.omega_guard()
+        self._own_omega = fol.omega == "own"
+        self._d, self._kp = fol.lookahead, fol.kp
+        self._v_max, self._w_max = fol.limits()
         self._offset = robot.offset
         self._z: State5 = _ZERO5
         self._rate = EstimatorRate(dz=_ZERO5, xi=_ZERO5)
@@ -117,17 +132,22 @@ class FollowerAgent(Agent):
         if self._controller == "kanayama":
             v_d = dz[0] * cos(z[2]) + dz[1] * sin(z[2])
             v, w = kanayama_law(v_d, dz[2], err, self._kx, self._ky, self._kth)
+        elif self._controller == "lookahead":
+            v, w = lookahead_law(z[2], dz[0], dz[1], dz[2], err, obs.pose, self._d, self._kp)
         else:
             w = angular_law(dz[2], err.e_theta, self._k3)
+            omega = w if self._own_omega else dz[2]  # the Ω of (65)–(69)
             if self._prev_omega is None:
                 w_dot = uy_dot = 0.0
             else:
-                w_dot = (w - self._prev_omega) / self._dt
+                w_dot = (omega - self._prev_omega) / self._dt
                 uy_dot = (err.u_y - self._prev_uy) / self._dt
-            v, active = pd_velocity_law(w, w_dot, err, uy_dot, self._k1, self._k2, self._guard)
+            v, active = pd_velocity_law(omega, w_dot, err, uy_dot, self._k1, self._k2,
+                                        self._guard)
             guard = 1.0 if active else 0.0
-            self._prev_omega = w
+            self._prev_omega = omega
             self._prev_uy = err.u_y
+        v, w, limited = clip_command(v, w, self._v_max, self._w_max)
         if self._kind == "distributed":
             self._z = euler_update(z, dz, self._dt)
             publish = self._z
@@ -145,5 +165,6 @@ class FollowerAgent(Agent):
             "est_v": z[3],
             "est_omega": z[4],
             "guard": guard,
+            "sat": 1.0 if limited else 0.0,
         }
         return Output(cmd=(v, w), publish=publish, diag=diag)

@@ -17,13 +17,36 @@ def _num(x: Any, fmt: str = ".4f") -> str:
     return "—" if x is None else format(x, fmt)
 
 
+def choices_text(summary: dict[str, Any]) -> str:
+    """The law choices of a summary as title text: ``" (reading paper), follower pd (Ω …)"``."""
+    out = ""
+    if summary["estimator"] == "distributed" and summary.get("estimator_reading"):
+        out += f" (reading {summary['estimator_reading']})"
+    law = summary["follower_controller"]
+    out += f", follower {law}"
+    parts = []
+    if law in ("pd", "p") and summary.get("follower_omega"):
+        parts.append(f"Ω {summary['follower_omega']}")
+    lim = summary.get("follower_limits")
+    if lim is not None:
+        v, w = lim.get("v_max"), lim.get("omega_max")
+        parts.append("no limits" if v is None and w is None else
+                     f"|v| ≤ {'∞' if v is None else format(v, 'g')}, "
+                     f"|ω| ≤ {'∞' if w is None else format(w, 'g')}")
+    if parts:
+        out += f" ({', '.join(parts)})"
+    if summary.get("leader_heard"):
+        out += f", leader heard {summary['leader_heard']}"
+    return out
+
+
 def metrics_table(summary: dict[str, Any], topology: Topology) -> Table:
     """Per-robot metrics, with the paper's RMSE beside ours where the scenario has it."""
     paper = topology.paper.rmse
     title = (
         f"{topology.name}: {summary['mode']} ({summary['clock']}), {summary['duration_s']:g} s, "
-        f"leader {summary['leader_form']}, estimator {summary['estimator']}, "
-        f"follower {summary['follower_controller']}"
+        f"leader {summary['leader_form']}, estimator {summary['estimator']}"
+        + choices_text(summary)
     )
     table = Table(title=title, title_justify="left")
     table.add_column("robot")

@@ -163,6 +163,23 @@ def total_error(ts: dict[str, np.ndarray], topology: Topology) -> np.ndarray:
     return np.sqrt(acc)
 
 
+def relative_error(ts: dict[str, np.ndarray], topology: Topology) -> np.ndarray:
+    """E(t) of §4.4 with the leader's *actual* pose in place of the reference:
+    sqrt(Σ_i |p_i − p_0 − Δ_i|² + wrap(θ_i − θ_0)²) over the followers. It measures the
+    followers' own convergence to the formation around the leader (E(t) also holds the leader's
+    tracking error, so its convergence time is at least the leader's)."""
+    lead = topology.leader_id
+    acc = np.zeros_like(ts["t"])
+    for r in topology.robots:
+        if r.role != "follower":
+            continue
+        dx = ts[f"{r.id}.x"] - ts[f"{lead}.x"] - r.offset[0]
+        dy = ts[f"{r.id}.y"] - ts[f"{lead}.y"] - r.offset[1]
+        dth = wrap(ts[f"{r.id}.theta"] - ts[f"{lead}.theta"])
+        acc = acc + dx * dx + dy * dy + dth * dth
+    return np.sqrt(acc)
+
+
 def convergence_time(t: np.ndarray, e: np.ndarray, threshold: float) -> float | None:
     """First time after which ``e`` stays below ``threshold`` (None: it never settles)."""
     if len(e) == 0:
@@ -277,6 +294,14 @@ def robot_metrics(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, di
                 "active_ticks": active,
                 "active_fraction": _f(active / len(g)) if len(g) else None,
             }
+        if f"{rid}.sat" in ts:
+            sat = int(np.nansum(ts[f"{rid}.sat"] > 0.5))
+            m["limits"] = {
+                "active_ticks": sat,
+                "active_fraction": _f(sat / len(ts[f"{rid}.sat"])) if len(ts["t"]) else None,
+                "v_peak": _f(np.nanmax(np.abs(v))) if len(v) else None,
+                "omega_peak": _f(np.nanmax(np.abs(w))) if len(w) else None,
+            }
         out[rid] = m
     return out
 
@@ -295,3 +320,28 @@ def run_metrics(ts: dict[str, np.ndarray], topology: Topology) -> dict[str, Any]
         "recorded_ticks": len(ts["t"]),
         "recorded_until_s": _f(ts["t"][-1]) if len(ts["t"]) else None,
     }
+
+
+def speed_bound_rmse(topology: Topology, v_max: float, duration: float | None = None
+                     ) -> dict[str, float | None]:
+    """The smallest position RMSE any robot whose speed is at most ``v_max`` can have [m].
+
+    Robot i starts at its pose p_i(0) and must be at p_i*(t) = reference(t) + Δ_i (the leader:
+    Δ = 0). Whatever its law, even knowing p_i* exactly, |p_i(t) − p_i*(t)| ≥
+    max(0, |p_i*(t) − p_i(0)| − v_max t); the RMSE of that bound, over the same ticks as a run
+    (t = 0 included), is returned per robot. A law's RMSE below it needs speeds above ``v_max``.
+    """
+    from swarmrt.reference import ReferenceRobot, rates_from_spec
+
+    ref = topology.reference
+    robot = ReferenceRobot(ref.start, rates_from_spec(ref.model_dump()), topology.sim.dt,
+                           topology.sim.integrator)
+    ticks = round((duration if duration is not None else topology.sim.duration) / topology.sim.dt)
+    pts = np.array([robot.state(k)[0][:2] for k in range(ticks + 1)])
+    t = np.arange(ticks + 1) * topology.sim.dt
+    out: dict[str, float | None] = {}
+    for r in topology.robots:
+        target = pts + np.array(r.offset)
+        gap = np.hypot(target[:, 0] - r.pose[0], target[:, 1] - r.pose[1])
+        out[r.id] = _f(np.sqrt(np.mean(np.maximum(0.0, gap - v_max * t) ** 2)))
+    return out

@@ -10,7 +10,8 @@ e.g. while a robot process is down). Columns:
   ``<id>.v, <id>.omega`` — the command it chose at k [m/s, rad/s];
   then its agent's diagnostics, ``<id>.<key>`` for each of the agent's ``diag_keys``
   (followers: ``est_x … est_omega`` = its estimate of the leader at k, ``guard`` = 1 when the
-  1/Ω guard acted; the leader: ``S``, its sliding variable).
+  1/Ω guard acted, ``sat`` = 1 when a command limit (``follower.v_max, omega_max``) acted; the
+  leader: ``S``, its sliding variable).
 
 The file is flushed at least once a second, so a run killed at any moment leaves a readable
 prefix (the last line may be partial; :func:`swarmrt.metrics.load_timeseries` drops it).

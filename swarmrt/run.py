@@ -11,6 +11,7 @@ recorded, marked ``"complete": false`` unless every tick was recorded.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -141,6 +142,20 @@ def write_json_atomic(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def law_choices(topology: Topology) -> dict[str, Any]:
+    """The readings of the paper a run made, named in summary.json and in the table's title:
+    where γ sits in (43), which Ω (69) divides by, the command limits (None = none), and when a
+    pinned follower hears the leader (always the previous tick: the hosts' timing rule)."""
+    v_max, w_max = topology.follower.limits()
+    return {
+        "estimator_reading": topology.estimator.reading,
+        "follower_omega": topology.follower.omega,
+        "follower_limits": {"v_max": v_max if math.isfinite(v_max) else None,
+                            "omega_max": w_max if math.isfinite(w_max) else None},
+        "leader_heard": "previous tick",
+    }
+
+
 def build_summary(
     run_dir: Path,
     topology: Topology,
@@ -171,6 +186,7 @@ def build_summary(
         "leader_form": topology.leader.form,
         "estimator": topology.estimator.kind,
         "follower_controller": topology.follower.controller,
+        **law_choices(topology),
         "timeseries": TIMESERIES,
     }
     summary.update(run_metrics(ts, topology))

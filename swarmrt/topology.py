@@ -98,7 +98,13 @@ class LeaderSection(_Strict):
 
 
 class EstimatorSection(_Strict):
-    """``[estimator]``: which leader-state estimate the followers use, and its gains (eq. 43)."""
+    """``[estimator]``: which leader-state estimate the followers use, and its gains (eq. 43).
+
+    reading: where γ sits in (43) — ``"paper"`` (as printed: on the leader term of every line),
+    ``"uniform"`` (on the whole disagreement of 43a–c; the default before issue 18),
+    ``"leader-pose"`` (on the leader term of 43a–c only); see
+    :data:`swarmrt.control.estimator.EstimatorReading`.
+    """
 
     kind: Literal["distributed", "centralized", "consensus"] = "distributed"
     gamma: Pos = 10.0
@@ -106,7 +112,7 @@ class EstimatorSection(_Strict):
     mu2: NonNeg = 2.0
     mu3: NonNeg = 2.0
     mu4: NonNeg = 2.0
-    gamma_on_neighbours: Annotated[bool, Strict()] = True
+    reading: Literal["paper", "uniform", "leader-pose"] = "paper"
     init: Literal["self", "zero"] = "self"
 
     def gains(self) -> EstimatorGains:
@@ -116,30 +122,50 @@ class EstimatorSection(_Strict):
             mu2=self.mu2,
             mu3=self.mu3,
             mu4=self.mu4,
-            gamma_on_neighbours=self.gamma_on_neighbours,
+            reading=self.reading,
         )
+
+
+#: the command limits of the lookahead law when the topology sets none [m/s], [rad/s]
+LOOKAHEAD_LIMITS = (10.0, 10.0)
 
 
 class FollowerSection(_Strict):
     """``[follower]``: the follower tracking law and its gains.
 
     controller: ``"pd"`` (eqs. 61 + 69), ``"p"`` (the same with K2 = 0, the P-only ablation),
-    ``"kanayama"`` (non-singular comparison law). guard/omega_min: the 1/Ω guard of eq. (69).
+    ``"kanayama"`` (non-singular comparison law), ``"lookahead"`` (ours: a look-ahead point
+    ``lookahead`` m ahead of the robot tracks the estimated goal with feed-forward plus ``kp``).
+    guard/omega_min: the 1/Ω guard of eq. (69). omega: the Ω of (65)–(69) — ``"estimate"`` (the
+    paper's ω̂ − Hθ̃, the estimate's heading rate) or ``"own"`` (the follower's commanded ω).
+    v_max/omega_max: actuator limits [m/s], [rad/s] applied to every law's command (absent: no
+    limit, except for ``lookahead``, which is clipped at :data:`LOOKAHEAD_LIMITS` then).
     """
 
     agent: str = "follower"
-    controller: Literal["pd", "p", "kanayama"] = "pd"
+    controller: Literal["pd", "p", "kanayama", "lookahead"] = "pd"
     k1: NonNeg = 5.0
     k2: NonNeg = 2.0
     k3: NonNeg = 20.0
     guard: Literal["floor", "none"] = "floor"
     omega_min: Pos = 0.2
+    omega: Literal["estimate", "own"] = "estimate"
     kx: NonNeg = 3.0
     ky: NonNeg = 1.0
     ktheta: NonNeg = 3.0
+    lookahead: Pos = 0.5
+    kp: Pos = 4.0
+    v_max: Pos | None = None
+    omega_max: Pos | None = None
 
     def omega_guard(self) -> OmegaGuard:
         return OmegaGuard(kind=self.guard, omega_min=self.omega_min)
+
+    def limits(self) -> tuple[float, float]:
+        """(v_max, omega_max) as applied: inf where there is no limit."""
+        dv, dw = LOOKAHEAD_LIMITS if self.controller == "lookahead" else (math.inf, math.inf)
+        return (dv if self.v_max is None else self.v_max,
+                dw if self.omega_max is None else self.omega_max)
 
 
 class RobotSpec(_Strict):
@@ -540,7 +566,7 @@ _EXAMPLES = {
 
 def _example(model: type[BaseModel], key: str) -> str:
     """``key = <typical value>`` for a fix."""
-    if key in _EXAMPLES:
+    if key in _EXAMPLES and not (model is FollowerSection and key == "omega"):
         return _EXAMPLES[key]
     field = model.model_fields.get(key)
     default = field.default if field is not None else None

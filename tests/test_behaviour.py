@@ -6,6 +6,13 @@ R0 → R1 → R2 → R3, γ = 10, followers at the paper's start positions) with
 ``follower.controller = "kanayama"`` (the non-singular law), the reference shape replaced, and
 every follower's initial heading set to one of 8 values 0, π/4, …, 7π/4. Runs of 25 s.
 
+The estimator runs in the reading ``estimator.reading = "uniform"`` (γ on the whole
+disagreement of 43a–c), for which the bounds below were measured. With the printed reading (the
+shipped default since issue 18) the estimate of R3, three hops down the chain, is the weak part,
+not the law: R3 ends 0.30 m from its point on the triangle expression (reference-relative) and
+0.157 m from the leader's slot on the figure-eight; the lookahead law's test in
+``tests/test_control_laws.py`` shows the law's own part of that error (≤ 0.013 m).
+
 Asserted (for each of the 5 × 8 runs):
 
 * the formation error of every follower, |p_i − (p_ref + Δ_i)| (the paper's objective (19),
@@ -73,6 +80,7 @@ START_XY = {"R1": (20.0, 50.0), "R2": (10.0, 30.0), "R3": (10.0, 10.0)}
 def test_kanayama_formation_converges(shape: str, heading: float, tmp_path: Path) -> None:
     overrides = [
         "follower.controller=kanayama",
+        "estimator.reading=uniform",
         f"sim.duration={DURATION}",
         *SHAPES[shape],
         *(f"robots.{rid}.pose=[{x}, {y}, {heading!r}]" for rid, (x, y) in START_XY.items()),

@@ -435,32 +435,82 @@ def test_estimator_consensus_terms_decay_at_gamma(gamma: float) -> None:
             assert np.max(np.abs(errs[:, 0, [c for c in (0, 1, 2) if c != comp]])) < 1e-9
 
 
-@pytest.mark.parametrize("on_neighbours", [True, False])
-def test_estimator_gamma_on_neighbours_reading(on_neighbours: bool) -> None:
-    """The configurable reading of (43): follower 2 of the chain L→F1→F2 hears only F1. With
-    gamma_on_neighbours = True its heading disagreement decays at γ = 10 per second; with False the
-    neighbour term carries no γ and it decays at 1 (fits within 2 %, dt = 1 ms, F1 exact)."""
+@pytest.mark.parametrize(("reading", "rate"), [("uniform", 10.0), ("paper", 1.0),
+                                               ("leader-pose", 1.0)])
+def test_estimator_reading_gamma_on_the_neighbour_term(reading: str, rate: float) -> None:
+    """Where γ sits in (43a–c): follower 2 of the chain L→F1→F2 hears only F1. With the reading
+    "uniform" (γ on the whole disagreement) its heading disagreement decays at γ = 10 per second;
+    with "paper" and "leader-pose" the neighbour term carries no γ and it decays at 1 (fits
+    within 2 %, dt = 1 ms, F1 exact)."""
     dt = 0.001
-    g = EstimatorGains(gamma_on_neighbours=on_neighbours)
+    g = EstimatorGains(reading=reading)  # type: ignore[arg-type]
     lead = leader_state_before_start(*CONST_LEADER, dt)
     init = [(*lead[:3], 1.5, 0.4), (lead[0], lead[1], lead[2] + 0.5, 1.5, 0.4)]
     errs = simulate_estimators(
         2, [(0, 1), (1, 2)], init, *CONST_LEADER, dt=dt, T=0.3, gains=g, at_rest_first=False
     )
     e = errs[:, 1, 2]
-    rate = fit_rate(np.arange(len(e)) * dt, e)
-    assert rate == pytest.approx(10.0 if on_neighbours else 1.0, rel=0.02)
+    assert fit_rate(np.arange(len(e)) * dt, e) == pytest.approx(rate, rel=0.02)
 
 
-def test_estimator_speed_channel_reaches_in_finite_time() -> None:
-    """(43d) v̂̇ = −μ1 ξ − μ2 sgn ξ for one pinned follower, constant v0: from ξ(0) = 2 the error
-    follows (ξ0 + μ2/μ1) e^{−μ1 t} − μ2/μ1 and reaches 0 at t* = ln(1 + μ1 ξ0/μ2)/μ1 (= 0.358 s for
-    μ1 = 5, μ2 = 2), then chatters within μ2·dt. Same for (43e) with μ3, μ4 (t* = 0.549 s).
-    Measured deviation from the closed form < 0.05 before t*, |ξ| ≤ μ·dt + 1e-9 after t* + 2 dt."""
-    dt = 0.01
-    g = EstimatorGains()
+# one follower, pinned, with two neighbours: every term of (43) is non-zero
+HAND_Z = (2.0, -1.0, 0.5, 1.2, 0.3)
+HAND_LEADER = (1.0, 0.5, 0.2, 2.0, -0.1)
+HAND_NBRS = [(3.0, -2.0, 0.9, 1.0, 0.5), (1.5, 0.5, 0.3, 1.6, 0.2)]
+
+
+def hand_step(reading: str, dt: float = 0.01) -> tuple[float, ...]:
+    """One Euler step of (43a–e), every term written out by hand (γ = 10, μ = 5, 2, 2, 2).
+
+    Leader terms (ẑ − z0): x 1.0, y −1.5, θ 0.3, v −0.8, ω 0.4. Neighbour sums Σ(ẑ − ẑ_j):
+    x (2−3) + (2−1.5) = −0.5, y (−1+2) + (−1−0.5) = −0.5, θ (0.5−0.9) + (0.5−0.3) = −0.2,
+    v (1.2−1.0) + (1.2−1.6) = −0.2, ω (0.3−0.5) + (0.3−0.2) = −0.1.
+    """
+    c, s = math.cos(0.5), math.sin(0.5)
+    if reading == "paper":  # γ on the leader term of every line, as printed
+        cx, cy, cth = 10 * 1.0 - 0.5, 10 * -1.5 - 0.5, 10 * 0.3 - 0.2
+        sv, sw = 10 * -0.8 - 0.2, 10 * 0.4 - 0.1
+    else:  # "uniform": γ on the whole disagreement of (43a–c), none in (43d, e)
+        cx, cy, cth = 10 * (1.0 - 0.5), 10 * (-1.5 - 0.5), 10 * (0.3 - 0.2)
+        sv, sw = -0.8 - 0.2, 0.4 - 0.1
+    rate = (
+        1.2 * c - cx,                                   # (43a)
+        1.2 * s - cy,                                   # (43b)
+        0.3 - cth,                                      # (43c)
+        -5.0 * sv - 2.0 * (1.0 if sv > 0 else -1.0),    # (43d)
+        -2.0 * sw - 2.0 * (1.0 if sw > 0 else -1.0),    # (43e)
+    )
+    return tuple(z + dt * r for z, r in zip(HAND_Z, rate, strict=True))
+
+
+@pytest.mark.parametrize("reading", ["paper", "uniform"])
+def test_estimator_step_equals_the_hand_computed_equations(reading: str) -> None:
+    """Each of (43a–e), one step, against the equations written out by hand (:func:`hand_step`);
+    the two readings give different values in every line here, so a γ in the wrong place of any
+    line fails the comparison (to 1e-12)."""
+    rate = distributed_derivative(HAND_Z, HAND_LEADER, HAND_NBRS,
+                                  EstimatorGains(reading=reading))  # type: ignore[arg-type]
+    got = euler_update(HAND_Z, rate.dz, 0.01)
+    want = hand_step(reading)
+    for n, name in enumerate("abcde"):
+        assert got[n] == pytest.approx(want[n], abs=1e-12), f"(43{name}), reading {reading}"
+    other = hand_step("uniform" if reading == "paper" else "paper")
+    assert all(abs(got[n] - other[n]) > 1e-3 for n in range(5))
+
+
+@pytest.mark.parametrize(("reading", "dt"), [("uniform", 0.01), ("paper", 0.001)])
+def test_estimator_speed_channel_reaches_in_finite_time(reading: str, dt: float) -> None:
+    """(43d) v̂̇ = −μ1 s − μ2 sgn(s) for one pinned follower, constant v0, with s = ξ ("uniform")
+    or s = γ ξ (the printed "paper" reading: γ on the leader term inside μ1[·] and sgn[·]). So
+    ξ̇ = −λ ξ − μ2 sgn ξ with λ = μ1 (uniform) or μ1 γ (paper): from ξ(0) = 2 the error follows
+    (ξ0 + μ2/λ) e^{−λ t} − μ2/λ and reaches 0 at t* = ln(1 + λ ξ0/μ2)/λ (uniform: 0.358 s; paper,
+    λ = 50: 0.079 s), then chatters within μ2·dt. Same for (43e) with μ3, μ4 (uniform t* =
+    0.549 s). The paper reading runs at dt = 1 ms, where λ dt = 0.05 keeps Euler near the closed
+    form. Measured deviation < 0.05 before t*, |ξ| ≤ μ·dt + 1e-9 after t* + 2 dt."""
+    g = EstimatorGains(reading=reading)  # type: ignore[arg-type]
     lead = leader_state_before_start(*CONST_LEADER, dt)
     for comp, mu_lin, mu_sw in ((3, g.mu1, g.mu2), (4, g.mu3, g.mu4)):
+        lam = mu_lin * (g.gamma if reading == "paper" else 1.0)
         z0 = [*lead[:3], 1.5, 0.4]
         z0[comp] += 2.0
         errs = simulate_estimators(
@@ -468,9 +518,10 @@ def test_estimator_speed_channel_reaches_in_finite_time() -> None:
         )
         e = errs[:, 0, comp]
         t = np.arange(len(e)) * dt
-        t_star = math.log(1.0 + mu_lin * 2.0 / mu_sw) / mu_lin
+        t_star = math.log(1.0 + lam * 2.0 / mu_sw) / lam
         before = t < t_star - 2 * dt
-        pred = (2.0 + mu_sw / mu_lin) * np.exp(-mu_lin * t) - mu_sw / mu_lin
+        assert before.sum() > 10
+        pred = (2.0 + mu_sw / lam) * np.exp(-lam * t) - mu_sw / lam
         assert np.max(np.abs(e[before] - pred[before])) < 0.05
         assert np.max(np.abs(e[t > t_star + 2 * dt])) <= mu_sw * dt + 1e-9
 
@@ -556,7 +607,12 @@ def test_heading_consensus_has_twisted_equilibria_on_cycles() -> None:
     with the leader's initial message at rest jolting v̂, ω̂), after 30 s F1 and F2 are still
     ≈ 2π/3 off the leader's heading (seen: 2.094, −2.094). The same start on the acyclic graph
     L→F1, L→F3, F1→F2, F3→F2 converges (< 5 mm, 5 mrad).
+
+    Shown for the reading "uniform" (γ on both terms, so the leader and neighbour terms balance
+    as written above); with the printed reading the leader term weighs γ = 10 times more and this
+    point is not an equilibrium.
     """
+    g = EstimatorGains(reading="uniform")
     third = 2.0 * math.pi / 3.0
     th0 = 0.3  # the leader's heading at t = 0 (leader_states' start)
     init = [
@@ -565,13 +621,14 @@ def test_heading_consensus_has_twisted_equilibria_on_cycles() -> None:
         (0.0, 0.0, th0, 1.5, 0.4),
     ]
     errs = simulate_estimators(
-        3, [(0, 1), (0, 3), (2, 1), (1, 2), (3, 2)], init, *CONST_LEADER, T=30.0
+        3, [(0, 1), (0, 3), (2, 1), (1, 2), (3, 2)], init, *CONST_LEADER, T=30.0, gains=g
     )
     assert abs(errs[-1, 0, 2] - third) < 0.02
     assert abs(errs[-1, 1, 2] + third) < 0.02
     assert abs(errs[-1, 2, 2]) < 0.005
     assert np.max(np.abs(errs[-1, :2, :2])) > 0.1
-    errs = simulate_estimators(3, [(0, 1), (0, 3), (1, 2), (3, 2)], init, *CONST_LEADER, T=30.0)
+    errs = simulate_estimators(3, [(0, 1), (0, 3), (1, 2), (3, 2)], init, *CONST_LEADER, T=30.0,
+                               gains=g)
     assert np.max(np.abs(errs[-1, :, :3])) < 0.005
 
 
@@ -693,15 +750,16 @@ def test_lemma4_chattering_leader_spoils_the_v_estimate(tmp_path: Path) -> None:
 
 
 def test_pd_guard_bounds_speeds_and_no_guard_does_not(tmp_path: Path) -> None:
-    """Eq. (69) divides by Ω = ω_i; on the triangle (ω_r = 0.5 cos t) Ω crosses zero.
+    """Eq. (69) divides by Ω (default: the estimate's heading rate θ̂̇, as (65)–(69) print it); on
+    the triangle (ω_r = 0.5 cos t) Ω crosses zero.
 
-    20 s runs, max follower |v| over t ≥ 5 s (after the start-up transient):
-    guard = "none": > 100 m/s (seen 44 354 m/s, R1); guard = "floor" (|Ω| ≥ 0.2): < 60 m/s (seen
-    29.7 m/s, R3), with the floor active on > 10 % of ticks (seen ≈ 26 %). Over the whole run,
-    including t < 5 s, the floor still reaches 3.6e3 m/s (R3): the estimates start at the robots
-    (init = "self") and γ = 10 drags them ~20 m in a fraction of a second — the desired point itself
-    moves at hundreds of m/s. The literal law reaches 1.8e6 m/s over the whole run, > 100 × the
-    floor's (seen ≈ 500 ×).
+    20 s runs of the default scenario (reading "paper"), max follower |v| over t ≥ 5 s (after the
+    start-up transient): guard = "none": > 1000 m/s (seen 7.4e4 m/s, R2); guard = "floor"
+    (|Ω| ≥ 0.2): < 500 m/s (seen 266 m/s, R3; 14–16 m/s for R1, R2), with the floor active on
+    > 10 % of ticks (seen 24–28 %). Over the whole run, including t < 5 s, the floor still
+    reaches 1.2e3 m/s (R1): the estimates start at the robots (init = "self") and γ = 10 drags
+    them ~20 m in a fraction of a second — the desired point itself moves at hundreds of m/s.
+    The literal law reaches 5.5e5 m/s over the whole run, > 100 × the floor's (seen ≈ 470 ×).
     """
     vmax, vmax_all, active = {}, {}, {}
     for guard in ("none", "floor"):
@@ -710,8 +768,8 @@ def test_pd_guard_bounds_speeds_and_no_guard_does_not(tmp_path: Path) -> None:
         vmax[guard] = max(float(np.max(np.abs(ts[f"{f}.v"][late]))) for f in topo.follower_ids)
         vmax_all[guard] = max(float(np.max(np.abs(ts[f"{f}.v"]))) for f in topo.follower_ids)
         active[guard] = min(float(np.mean(ts[f"{f}.guard"] > 0.5)) for f in topo.follower_ids)
-    assert vmax["none"] > 100.0
-    assert vmax["floor"] < 60.0
+    assert vmax["none"] > 1000.0
+    assert vmax["floor"] < 500.0
     assert vmax_all["none"] > 100.0 * vmax_all["floor"]
     assert active["none"] == 0.0
     assert active["floor"] > 0.10
@@ -818,6 +876,9 @@ def test_pd_law_imposes_the_second_order_lateral_dynamics(
 ) -> None:
     """Eq. (69): with Ω = ω_i away from 0, y_e obeys ÿ_e = −K1 y_e − K2 ẏ_e (K1 = 5, K2 = 2).
 
+    Run with ``follower.omega = "own"`` (Ω = ω_i, for which the law is derived exactly); the
+    paper's Ω = θ̂̇ equals ω_i only once e_θ = 0 (see the next test).
+
     Leader on a circle (v0 = 2, ω0 = 0.5), centralized (exact) estimate, dt = 1 ms, 4 s. The
     measured y_e is compared with the analytic solution of the ODE from y(0) = y_e(0),
     ẏ(0) = −Ω(0) x_e(0) + u_y(0) (Ω(0) = ω0 + K3 e_θ(0), u_y(0) = v0 sin e_θ(0)); roots
@@ -828,7 +889,7 @@ def test_pd_law_imposes_the_second_order_lateral_dynamics(
     """
     k1, k2, k3, v0, w0 = 5.0, 2.0, 20.0, 2.0, 0.5
     t, xs, ys, _ = follower_loop(
-        ["estimator.kind=centralized", "follower.controller=pd"],
+        ["estimator.kind=centralized", "follower.controller=pd", "follower.omega=own"],
         e0=(x_e, y_e, e_theta),
         v0=v0,
         w0=w0,
@@ -842,6 +903,25 @@ def test_pd_law_imposes_the_second_order_lateral_dynamics(
     assert np.max(np.abs(ys - pred)) < 0.01 * scale
     # and the loop really closed: y_e has decayed with the envelope e^{−t}
     assert abs(ys[-1]) < 0.05 * scale
+
+
+def test_pd_law_omega_readings_coincide_only_without_heading_error() -> None:
+    """(65)–(69) are (60) reduced with e_θ = 0, where ω_i = θ̂̇_i: the Ω of the paper (the
+    estimate's heading rate, ``follower.omega = "estimate"``) and the follower's own ω_i
+    (``"own"``) then give the same law. From e_θ(0) = 0 (centralized estimate, leader on a circle)
+    e_θ stays 0 and the two y_e histories agree to 1e-9; from e_θ(0) = 0.5 they differ (seen
+    by > 0.1 m)."""
+    ys = {}
+    for e_theta in (0.0, 0.5):
+        for omega in ("estimate", "own"):
+            _, _, y, _ = follower_loop(
+                ["estimator.kind=centralized", "follower.controller=pd", f"follower.omega={omega}"],
+                e0=(0.5, 1.0, e_theta),
+                T=2.0,
+            )
+            ys[(e_theta, omega)] = y
+    assert np.max(np.abs(ys[(0.0, "estimate")] - ys[(0.0, "own")])) < 1e-9
+    assert np.max(np.abs(ys[(0.5, "estimate")] - ys[(0.5, "own")])) > 0.1
 
 
 def test_pd_law_p_only_ablation_does_not_damp() -> None:
@@ -913,3 +993,57 @@ def test_kanayama_converges_from_a_grid_of_initial_errors(
         pos, head = kanayama_closed_loop(e0, v_d, w_d, T=t_end)
         assert pos[-1] < 1e-4 and head[-1] < 1e-4, f"no convergence from {e0}"
         assert np.max(pos[n_settle:]) < 0.05 and np.max(head[n_settle:]) < 0.05, f"slow from {e0}"
+
+
+# ------------------------------------------------------------------------------------------------
+# the lookahead law (ours) and the command limits
+
+LOOKAHEAD_SHAPES = {
+    "paper": [],  # the Section 4 reference: v_r = 3 − 0.25 cos 0.24t, ω_r = 0.5 cos t
+    "line": ["reference.shape=line", "reference.speed=3.0"],
+    "circle": ["reference.shape=circle", "reference.speed=3.0", "reference.radius=10.0"],
+    "sinusoid": ["reference.shape=sinusoid", "reference.speed=3.0", "reference.amplitude=1.0",
+                 "reference.frequency=0.5"],
+    "figure-eight": ["reference.shape=figure-eight", "reference.size=10.0",
+                     "reference.period=60.0"],
+}
+
+
+@pytest.mark.parametrize("shape", list(LOOKAHEAD_SHAPES))
+def test_lookahead_law_respects_its_limits_and_reaches_the_formation(
+    tmp_path: Path, shape: str
+) -> None:
+    """``controller = "lookahead"`` on the triangle (estimator as shipped), 5 reference shapes ×
+    8 initial follower headings (0, π/4, …, 7π/4; start positions as shipped, 20–40 m from
+    their slots): every follower command |v| ≤ 10 m/s and |ω| ≤ 10 rad/s (the default limits)
+    on every tick, the limits do act (a follower is clipped on some tick of every run), every
+    follower ends within 0.05 m of its estimated goal (what the law steers to; seen ≤ 0.013 m)
+    and within 0.15 m of the leader's actual position plus its offset (seen, worst of the 8:
+    paper 0.103 m (R3), line 0.005, circle 0.058, sinusoid 0.068, figure-eight 0.054; on the line
+    the leader itself keeps a lateral offset from its reference, hence not the reference).
+    20 s runs: by then the final errors no longer depend on the start heading (at 12 s the
+    sinusoid's R3 is still at 0.147 m, its estimate converging). The last 0.15 m
+    is the estimate's error, not the law's: on a faster figure-eight (size 20 m, period 40 s) R3
+    ends 0.31 m from the leader's slot and 0.013 m from its goal (the printed reading of (43)
+    couples the neighbours without γ; with "uniform" 0.083 m)."""
+    worst = goal_worst = 0.0
+    for h in range(8):
+        th = h * math.pi / 4.0
+        poses = [f"robots.{r}.pose=[{x},{y},{th}]"
+                 for r, x, y in (("R1", 20.0, 50.0), ("R2", 10.0, 30.0), ("R3", 10.0, 10.0))]
+        topo, ts = run_triangle(tmp_path, f"{shape}-{h}", [
+            *LOOKAHEAD_SHAPES[shape], *poses, "follower.controller=lookahead", "sim.duration=20"])
+        assert topo.follower.limits() == (10.0, 10.0)
+        lead = topo.leader_id
+        for r in topo.robots:
+            if r.role != "follower":
+                continue
+            assert np.max(np.abs(ts[f"{r.id}.v"])) <= 10.0
+            assert np.max(np.abs(ts[f"{r.id}.omega"])) <= 10.0
+            x, y = ts[f"{r.id}.x"][-1] - r.offset[0], ts[f"{r.id}.y"][-1] - r.offset[1]
+            worst = max(worst, math.hypot(x - ts[f"{lead}.x"][-1], y - ts[f"{lead}.y"][-1]))
+            goal_worst = max(goal_worst, math.hypot(x - ts[f"{r.id}.est_x"][-1],
+                                                    y - ts[f"{r.id}.est_y"][-1]))
+        assert max(np.sum(ts[f"{f}.sat"] > 0.5) for f in topo.follower_ids) > 0
+    assert goal_worst < 0.05, f"{shape}: a follower ends {goal_worst:.3f} m from its goal"
+    assert worst < 0.15, f"{shape}: a follower ends {worst:.3f} m from its slot"

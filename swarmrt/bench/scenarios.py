@@ -55,7 +55,7 @@ mu1 = 5.0
 mu2 = 2.0
 mu3 = 2.0
 mu4 = 2.0
-gamma_on_neighbours = true
+reading = "paper"
 init = "self"
 
 [follower]

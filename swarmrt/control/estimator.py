@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 from swarmrt.control.kinematics import wrap_angle
 from swarmrt.control.leader import sgn
@@ -22,15 +23,26 @@ from swarmrt.control.leader import sgn
 State5 = tuple[float, float, float, float, float]
 
 
+#: Where the consensus gain γ of eq. (43) sits (DIGEST §4; the extracted text lost the brackets):
+#:
+#: * ``"paper"`` — as printed: in every line of (43) γ multiplies the *leader* term only,
+#:   ``γ a_i0 (z0 − ẑ_i) + Σ_j a_ij (ẑ_j − ẑ_i)``, in (43a–c) and inside μ1[·] + μ2 sgn[·] of
+#:   (43d) and μ3[·] + μ4 sgn[·] of (43e) alike. The printed text reads, e.g.,
+#:   "x̂̇_i = v̂_i cos θ̂_i + γ_i (x0 − x̂_i) + Σ_{j∈N_i} (x̂_j − x̂_i)" and
+#:   "v̂̇_i = μ1 γ_i (v0 − v̂_i) + Σ (v̂_j − v̂_i) + μ2 γ_i (v0 − v̂_i) + Σ (v̂_j − v̂_i)".
+#: * ``"uniform"`` — γ multiplies the whole disagreement ξ_i (leader and neighbour terms) of
+#:   (43a–c); (43d,e) carry no γ. The project's default until issue 18.
+#: * ``"leader-pose"`` — γ on the leader term of (43a–c) only; (43d,e) carry no γ.
+EstimatorReading = Literal["paper", "uniform", "leader-pose"]
+READINGS: tuple[str, ...] = ("paper", "uniform", "leader-pose")
+
+
 @dataclass(frozen=True, slots=True)
 class EstimatorGains:
-    """Gains of eq. (43).
+    """Gains of eq. (43) and where γ sits (:data:`EstimatorReading`).
 
-    gamma: consensus gain on position and heading.  mu1, mu2: linear and switching gains on v;
-    mu3, mu4: the same on ω (Lemma 4: converges when mu2 > sup|v̇0| and mu4 > sup|ω̇0|).
-    gamma_on_neighbours: the printed (43a–c) multiplies only the leader term by γ; with ``True``
-    (our default reading) γ multiplies the whole disagreement ξ_i, leader and neighbour terms;
-    with ``False`` only the leader term carries γ.
+    gamma: consensus gain.  mu1, mu2: linear and switching gains on v; mu3, mu4: the same on ω
+    (Lemma 4: converges when mu2 > sup|v̇0| and mu4 > sup|ω̇0|).
     """
 
     gamma: float = 10.0
@@ -38,7 +50,7 @@ class EstimatorGains:
     mu2: float = 2.0
     mu3: float = 2.0
     mu4: float = 2.0
-    gamma_on_neighbours: bool = True
+    reading: EstimatorReading = "paper"
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,21 +92,31 @@ def disagreement(
 def distributed_derivative(
     z: State5, leader: State5 | None, neighbours: Sequence[State5], g: EstimatorGains
 ) -> EstimatorRate:
-    """Eq. (43), reconstructed (DIGEST §4):
+    """Eq. (43), reconstructed (DIGEST §4), with γ where ``g.reading`` puts it:
 
-        x̂̇ = v̂ cos θ̂ − γ ξ(x)          (43a)
-        ŷ̇ = v̂ sin θ̂ − γ ξ(y)          (43b)
-        θ̂̇ = ω̂ − γ ξ(θ)                (43c; the printed ω0 there is a typo for θ0)
-        v̂̇ = −μ1 ξ(v) − μ2 sgn(ξ(v))   (43d)
-        ω̂̇ = −μ3 ξ(ω) − μ4 sgn(ξ(ω))   (43e)
+        x̂̇ = v̂ cos θ̂ − c(x)             (43a)
+        ŷ̇ = v̂ sin θ̂ − c(y)             (43b)
+        θ̂̇ = ω̂ − c(θ)                   (43c; the printed ω0 there is a typo for θ0: (59c)
+                                          prints the same term as γ_i (θ0 − θ̂_i) + Σ (θ̂_j − θ̂_i))
+        v̂̇ = −μ1 s(v) − μ2 sgn(s(v))     (43d)
+        ω̂̇ = −μ3 s(ω) − μ4 sgn(s(ω))     (43e)
+
+    with ξ_L = a_i0 (ẑ_i − z0) (the leader term, zero when not pinned) and ξ_N = Σ_j (ẑ_i − ẑ_j):
+    ``"paper"``: c = γ ξ_L + ξ_N and s = γ ξ_L + ξ_N; ``"uniform"``: c = γ (ξ_L + ξ_N) and
+    s = ξ_L + ξ_N; ``"leader-pose"``: c = γ ξ_L + ξ_N and s = ξ_L + ξ_N. The returned ``xi`` is
+    (c(x), c(y), c(θ), s(v), s(ω)). The rate is integrated by the caller over its own interval
+    (:func:`euler_update`).
     """
     (lx, ly, lth, lv, lw), (nx, ny, nth, nv, nw) = disagreement(z, leader, neighbours)
-    if g.gamma_on_neighbours:
-        cx, cy, cth = g.gamma * (lx + nx), g.gamma * (ly + ny), g.gamma * (lth + nth)
+    gam = g.gamma
+    if g.reading == "uniform":
+        cx, cy, cth = gam * (lx + nx), gam * (ly + ny), gam * (lth + nth)
     else:
-        cx, cy, cth = g.gamma * lx + nx, g.gamma * ly + ny, g.gamma * lth + nth
-    xv = lv + nv
-    xw = lw + nw
+        cx, cy, cth = gam * lx + nx, gam * ly + ny, gam * lth + nth
+    if g.reading == "paper":
+        xv, xw = gam * lv + nv, gam * lw + nw
+    else:
+        xv, xw = lv + nv, lw + nw
     dz = (
         z[3] * math.cos(z[2]) - cx,
         z[3] * math.sin(z[2]) - cy,

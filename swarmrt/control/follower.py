@@ -89,8 +89,11 @@ def pd_velocity_law(
 ) -> tuple[float, bool]:
     """Eq. (69), the "PD" velocity law, reconstructed (DIGEST §5).
 
-    With Ω = ω_i and ẏ_e = −Ω x_e + u_y, imposing ÿ_e = −K1 y_e − K2 ẏ_e gives
+    With ẏ_e = −Ω x_e + u_y, imposing ÿ_e = −K1 y_e − K2 ẏ_e gives
         v_i = Ω y_e + u_x − (K1 y_e + K2 ẏ_e − Ω̇ x_e + u̇_y) / Ω.
+    Which rate Ω is, is the caller's choice (``[follower] omega``): the paper's (65)–(69) write
+    diag(ω̂ − H θ̃), the *estimate's* heading rate θ̂̇_i (equal to ω_i only once e_θ = 0, which
+    is how (65) was reduced from (60) with (61)); the alternative is the follower's own ω_i.
     Ω̇ and u̇_y are supplied by the caller (the follower agent takes one-step backward
     differences). ``k2 = 0`` is the P-only ablation. Returns (v_i, guard_active).
     """
@@ -114,3 +117,49 @@ def kanayama_law(
     v = v_d * math.cos(err.e_theta) + kx * err.x_e
     w = omega_d + v_d * (ky * err.y_e + ktheta * math.sin(err.e_theta))
     return v, w
+
+
+def lookahead_law(
+    est_theta: float,
+    est_xdot: float,
+    est_ydot: float,
+    est_theta_dot: float,
+    err: FormationError,
+    pose: Pose,
+    d: float,
+    kp: float,
+) -> tuple[float, float]:
+    """Look-ahead point law (ours, not the paper's): non-singular, for the same estimated goal.
+
+    The point L = p_i + d (cos θ_i, sin θ_i) a distance d ahead of the robot moves as
+    L̇ = R(θ_i) (v, d ω) — invertible for every heading when d > 0, so there is no singularity.
+    Its target is the goal shifted forward by d along the goal's heading,
+    L* = (x̂_i + Δx_i, ŷ_i + Δy_i) + d (cos θ̂_i, sin θ̂_i), moving with
+    L̇* = (x̂̇_i, ŷ̇_i) + d θ̂̇_i (−sin θ̂_i, cos θ̂_i). Imposing L̇ = L̇* + kp (L* − L):
+
+        (v, d ω) = R(θ_i)ᵀ (L̇* + kp (L* − L))
+
+    so L − L* decays at kp (until a command limit binds) and, once the robot heads along θ̂_i,
+    the robot itself sits on the goal. Clip the result with :func:`clip_command`.
+    """
+    th = pose[2]
+    c, s = math.cos(th), math.sin(th)
+    ce, se = math.cos(est_theta), math.sin(est_theta)
+    # L* − L in the body frame: the goal error (x_e, y_e) plus d·(heading of θ̂ minus heading of θ)
+    ex = err.x_e + d * (c * ce + s * se - 1.0)
+    ey = err.y_e + d * (-s * ce + c * se)
+    # L̇* in the body frame
+    fx = est_xdot - d * est_theta_dot * se
+    fy = est_ydot + d * est_theta_dot * ce
+    ux = c * fx + s * fy + kp * ex
+    uy = -s * fx + c * fy + kp * ey
+    return ux, uy / d
+
+
+def clip_command(v: float, w: float, v_max: float, omega_max: float) -> tuple[float, float, bool]:
+    """Actuator limits: |v| ≤ v_max, |ω| ≤ omega_max (each clipped on its own; inf = no limit).
+
+    Returns (v, ω, whether a limit acted)."""
+    vc = v_max if v > v_max else (-v_max if v < -v_max else v)
+    wc = omega_max if w > omega_max else (-omega_max if w < -omega_max else w)
+    return vc, wc, (vc != v or wc != w)
