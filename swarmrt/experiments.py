@@ -378,7 +378,9 @@ def analyse_run(run_dir: Path) -> dict[str, Any]:
     ``held`` (finite and shape_late_max < the shape margin), ``diverged`` (non-finite, or
     track_late_max > DIVERGED_M and > GROWTH × track_mid_max: large *and* still growing — a
     large constant lag is not a divergence), ``converged`` (E stays below the convergence
-    threshold from some time to the end).
+    threshold from some time to the end), ``follower_convergence_s`` (the same for
+    :func:`swarmrt.metrics.relative_error`, the followers' error to the leader's actual pose),
+    ``final_position_error_max`` (largest follower error at the end).
     """
     topo = load_topology(run_dir / TOPOLOGY_COPY)
     summary = json.loads((run_dir / SUMMARY).read_text(encoding="utf-8"))
@@ -429,6 +431,10 @@ def analyse_run(run_dir: Path) -> dict[str, Any]:
     m["diverged"] = bool(not finite or (late_max > DIVERGED_M and late_max > GROWTH * mid_max))
     m["converged"] = summary.get("convergence_time_s") is not None
     m["convergence_threshold"] = summary.get("convergence_threshold")
+    m["follower_convergence_s"] = M.convergence_time(t, M.relative_error(ts, topo),
+                                                     topo.metrics.convergence_threshold)
+    finals = [m.get(f"final_position_error.{f}") for f in fol]
+    m["final_position_error_max"] = (None if any(v is None for v in finals) else max(finals))
     m["duration_s"] = T
 
     events: list[dict[str, Any]] = []
@@ -764,12 +770,14 @@ def write_page(out: Path, results: Results, sections: Sequence[Any], verdicts: S
     for sec in sections:
         lines += ["", f"## {sec.title}", ""]
         lines += sec.lines
+    page = out / PAGE
+    previous = page.read_text(encoding="utf-8") if page.is_file() else None
+    lines += ["", *paperclaims.changes_lines(previous, verdicts)]
     lines += ["", "## Re-running one experiment", "",
               "Each case above is one `swarmrt sweep` (its command is printed with it); the "
               "files are in [`experiments/`](../../experiments/) (format: "
               "[`experiments/README.md`](../../experiments/README.md)). The whole page: `"
               + cmd + "`.", ""]
-    page = out / PAGE
     page.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
     return page
 

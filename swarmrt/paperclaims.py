@@ -48,12 +48,14 @@ PAPER_TOL = 0.25
 DPI = 80
 LAW = "follower.controller"
 KIND = "estimator.kind"
-LAWS = ("pd", "kanayama")
+LAWS = ("pd", "kanayama", "lookahead")
 LAW_NAME = {"pd": "PD (eq. 69, our 1/Ω guard)", "p": "P only (K2 = 0)",
-            "kanayama": "Kanayama (comparison)"}
+            "kanayama": "Kanayama (comparison)",
+            "lookahead": "lookahead (ours, |v| ≤ 10 m/s, |ω| ≤ 10 rad/s)"}
+LAW_SHORT = {"pd": "PD", "p": "P only", "kanayama": "Kanayama", "lookahead": "Lookahead"}
 KIND_NAME = {"distributed": "proposed (estimator 43)", "centralized": "centralized",
              "consensus": "consensus, no estimator"}
-COLORS = {"pd": "#1f77b4", "kanayama": "#d62728", "p": "#9467bd",
+COLORS = {"pd": "#1f77b4", "kanayama": "#d62728", "p": "#9467bd", "lookahead": "#8c564b",
           "distributed": "#1f77b4", "centralized": "#2ca02c", "consensus": "#ff7f0e"}
 
 
@@ -87,9 +89,11 @@ CLAIMS: tuple[Claim, ...] = (
           "delay", "no divergence at 0, 50 and 100 ms"),
     Claim("D2", "4.2.2", "with only slight degradation in tracking accuracy and increased "
           "response time.", "delay",
-          "settled RMSE at 50 and 100 ms within REL of the 0 ms value"),
+          "full-run RMSE (followers' mean, the paper's metric) at 50 and 100 ms within REL of "
+          "the 0 ms value (the settled RMSE is printed beside it)"),
     Claim("D3", "4.2.2", "For a 200 ms delay, transient tracking errors increased marginally",
-          "delay", "max E(t) over the transient (t < T/3) at 200 ms within REL of 0 ms"),
+          "delay", "max E(t) over the transient (t < T/3) at 200 ms within ±REL of 0 ms "
+          "(two-sided: a decrease beyond REL fails too)"),
     Claim("D4", "4.2.2", "but the follower robots continued to converge to the desired "
           "trajectory without violating formation constraints.", "delay",
           "at 200 ms: E(t) converges (below the threshold to the end) and the formation is "
@@ -158,8 +162,10 @@ CLAIMS: tuple[Claim, ...] = (
     Claim("M4", "4.6", "When benchmarked against a basic distributed consensus-based controller "
           "without estimation, the proposed method demonstrated faster convergence and smaller "
           "steady-state errors, especially when the leader executed dynamic trajectories.",
-          "strategies", "Section 4 scenario, ideal network: convergence earlier by > CHANGE and "
-          "settled RMSE smaller by > CHANGE than consensus (the trajectory shapes are shown)"),
+          "strategies", "Section 4 scenario, ideal network: the followers' convergence (their "
+          "error to the leader's actual pose plus offset stays below the threshold) earlier by "
+          "> CHANGE and settled RMSE smaller by > CHANGE than consensus (the trajectory shapes "
+          "are shown)"),
     Claim("M5", "4.6", "the proposed method maintained formation integrity even under sudden "
           "disturbances and topology changes, scenarios where the performance of centralized "
           "and conventional distributed methods degraded considerably.", "strategies",
@@ -169,6 +175,17 @@ CLAIMS: tuple[Claim, ...] = (
 )
 CLAIM = {c.id: c for c in CLAIMS}
 
+#: criteria changed by issue 18, and why (the page's closing note cites them)
+CRITERION_CHANGES = {
+    "D2": "criterion changed: judged on the full-run RMSE (the paper's metric), no longer on the "
+          "settled RMSE, whose 0 ms baseline (≈ 4 cm) is mostly the one-tick lag of our timing "
+          "rule, so ±25 % of it flipped on noise",
+    "D3": "criterion changed: two-sided (it passed on a decrease before)",
+    "D5": "no longer counted: a note of the DIGEST, not a claim of the paper",
+    "M4": "criterion changed: the followers' convergence (error to the leader's actual pose), not "
+          "E(t)'s, which is the leader's own (12.87 s in every run)",
+}
+
 
 @dataclass
 class Verdict:
@@ -177,10 +194,11 @@ class Verdict:
     ours: str
     reason: str
     kanayama: str = "n/a"
+    lookahead: str = "n/a"
 
     def as_dict(self) -> dict[str, Any]:
         return {**asdict(self.claim), "verdict": self.verdict, "ours": self.ours,
-                "reason": self.reason, "kanayama": self.kanayama}
+                "reason": self.reason, "kanayama": self.kanayama, "lookahead": self.lookahead}
 
 
 @dataclass
@@ -210,9 +228,21 @@ def _ka_word(ok: bool | None) -> str:
 
 
 def verdict(cid: str, ok: bool | None, ours: str, reason: str, ka: bool | None = None,
-            ka_text: str | None = None) -> Verdict:
+            ka_text: str | None = None, la: bool | None = None,
+            la_text: str | None = None) -> Verdict:
     return Verdict(CLAIM[cid], _word(ok), ours, reason,
-                   ka_text if ka_text is not None else _ka_word(ka))
+                   ka_text if ka_text is not None else _ka_word(ka),
+                   la_text if la_text is not None else _ka_word(la))
+
+
+def judged(cid: str, fn: Callable[[str], tuple[bool | None, str]], reason: str,
+           prefix: str = "") -> Verdict:
+    """The verdict of claim ``cid`` from ``fn(law) -> (ok, text)`` for every law of LAWS: the PD
+    law decides, the others get their own column."""
+    res = {law: fn(law) for law in LAWS}
+    ours = prefix + ". ".join(f"{LAW_SHORT[law]}: {txt}" for law, (_, txt) in res.items())
+    return verdict(cid, res["pd"][0], ours, reason, res["kanayama"][0],
+                   la=res["lookahead"][0])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -358,7 +388,9 @@ def _verdict_lines(vs: Sequence[Verdict]) -> list[str]:
         out += [f"**{v.claim.id} — {v.verdict.upper()}.** *“{v.claim.quote}”* "
                 f"({v.claim.source}, §{v.claim.section}). Criterion: {criterion_text(v.claim)}. "
                 f"Ours: {v.ours}. {v.reason}"
-                + ("" if v.kanayama == "n/a" else f" With the Kanayama law: {v.kanayama}."), ""]
+                + ("" if v.kanayama == "n/a" else f" With the Kanayama law: {v.kanayama}.")
+                + ("" if v.lookahead == "n/a" else f" With the lookahead law: {v.lookahead}."),
+                ""]
     return out
 
 
@@ -379,34 +411,73 @@ def _follower_ids(r: RunResult | None) -> list[str]:
 
 def section_baseline(er: ExperimentResults, results: Results, out: Path
                      ) -> tuple[Section, list[Verdict]]:
+    from swarmrt.metrics import speed_bound_rmse
+    from swarmrt.topology import load_topology
+
     sec = Section("Abstract, §4.4, §4.6 — the Section 4 scenario (headline RMSE, E(t))")
     cr = er.case("main")
     runs = {law: cr.one({LAW: law}) if cr else None for law in LAWS}
-    pd, ka = runs["pd"], runs["kanayama"]
+    pd = runs["pd"]
     paper = {"R0": 1.6572, "R1": 2.6425, "R2": 3.0132, "R3": 4.2132}
     dur = fmt(pd.m("duration_s") if pd else None, ".0f")
     sec.lines += _commands(er, results)
+    bound: dict[str, float | None] = {}
+    if cr is not None and pd is not None:
+        topo = load_topology(cr.definition.topology, list(pd.overrides))
+        bound = speed_bound_rmse(topo, 10.0, pd.m("duration_s"))
     sec.lines += [f"Full-run position RMSE over 0–{dur} s, t = 0 included (the paper's metric; "
-                  "the paper does not print its duration), beside the settled one:", ""]
+                  "the paper does not print its duration), beside the settled one. *Bound at "
+                  "10 m/s*: the smallest RMSE any robot whose speed never exceeds 10 m/s can "
+                  "have, even knowing its slot exactly (`swarmrt.metrics.speed_bound_rmse`: "
+                  "|p − p*| ≥ |p*(t) − p(0)| − 10 t):", ""]
     rows = []
     for rid, pv in paper.items():
-        rows.append([rid, fmt(pv, ".4f"), fmt(pd.m(f"rmse_position.{rid}") if pd else None),
-                     fmt(ka.m(f"rmse_position.{rid}") if ka else None),
-                     fmt(pd.m(f"rmse_settled.{rid}") if pd else None),
-                     fmt(ka.m(f"rmse_settled.{rid}") if ka else None),
-                     fmt(pd.m(f"final_position_error.{rid}") if pd else None),
-                     fmt(ka.m(f"final_position_error.{rid}") if ka else None)])
-    sec.lines += table(["robot", "paper RMSE [m]", "ours PD", "ours Kanayama",
-                        "settled PD", "settled Kanayama", "final err PD", "final err Kanayama"],
-                       rows)
-    vpd, vka = (pd.m("v_peak_early") if pd else None), (ka.m("v_peak_early") if ka else None)
-    epd, eka = (pd.m("E_transient_max") if pd else None), (ka.m("E_transient_max") if ka else None)
+        rows.append([rid, fmt(pv, ".4f"), fmt(bound.get(rid), ".3f"),
+                     *[fmt(r.m(f"rmse_position.{rid}") if r else None) for r in runs.values()],
+                     *[fmt(r.m(f"rmse_settled.{rid}") if r else None) for r in runs.values()],
+                     *[fmt(r.m(f"final_position_error.{rid}") if r else None)
+                       for r in runs.values()]])
+    sec.lines += table(["robot", "paper RMSE [m]", "bound at 10 m/s",
+                        *[f"ours {LAW_SHORT[law]}" for law in LAWS],
+                        *[f"settled {LAW_SHORT[law]}" for law in LAWS],
+                        *[f"final err {LAW_SHORT[law]}" for law in LAWS]], rows)
+    peaks = {law: (r.m("v_peak_early") if r else None) for law, r in runs.items()}
+    trans = {law: (r.m("E_transient_max") if r else None) for law, r in runs.items()}
     thr = pd.m("convergence_threshold") if pd else None
-    sec.lines += ["", f"Largest follower speed in the first 5 s: PD {fmt(vpd, '.4g')} m/s, "
-                  f"Kanayama {fmt(vka, '.4g')} m/s; largest E(t) before T/3: PD {fmt(epd)}, "
-                  f"Kanayama {fmt(eka)}; E converges (< {fmt(thr)}) "
-                  f"at PD {fmt(pd.m('convergence_time_s') if pd else None, '.2f', ' s')}, "
-                  f"Kanayama {fmt(ka.m('convergence_time_s') if ka else None, '.2f', ' s')}.", ""]
+    sec.lines += ["", "Largest follower speed in the first 5 s: "
+                  + ", ".join(f"{LAW_SHORT[k]} {fmt(v, '.4g')} m/s" for k, v in peaks.items())
+                  + "; largest E(t) before T/3: "
+                  + ", ".join(f"{LAW_SHORT[k]} {fmt(v)}" for k, v in trans.items())
+                  + f"; E converges (< {fmt(thr)}) at "
+                  + ", ".join(f"{LAW_SHORT[k]} "
+                              f"{fmt(r.m('convergence_time_s') if r else None, '.2f', ' s')}"
+                              for k, r in runs.items()) + ".", ""]
+    lim = er.case("limits")
+    if lim is not None and lim.runs:
+        lrows = []
+        for r in sorted(lim.runs, key=lambda r: (LAWS.index(r.p(LAW)) if r.p(LAW) in LAWS
+                                                 else 9, r.p("follower.v_max") or 0)):
+            lrows.append([LAW_SHORT.get(r.p(LAW), r.p(LAW)), fmt(r.p("follower.v_max"), "g"),
+                          fmt(r.p("follower.omega_max"), "g"), fmt(r.m("rmse_followers_mean")),
+                          fmt(r.m("final_position_error_max")), fmt(r.m("converged")),
+                          fmt(r.m("held")), fmt(r.m("v_peak"), ".3g")])
+        sec.lines += ["Actuator limits (issue 18, beyond the paper): every law with its commands "
+                      "clipped at |v| ≤ v_max, |ω| ≤ ω_max (the lookahead law's own default is "
+                      "10 m/s, 10 rad/s). Does the paper's law converge at all with a limit of "
+                      "20 m/s or less?", ""]
+        sec.lines += table(["law", "v_max [m/s]", "ω_max [rad/s]", "RMSE followers (full)",
+                            "largest final err [m]", "E converged", "held", "peak |v|"], lrows,
+                           "lrrrrllr")
+        pd_lim = [r for r in lim.runs if r.p(LAW) == "pd" and r.ok]
+        if pd_lim:
+            conv = [r for r in pd_lim if r.m("converged") and r.m("held")]
+            sec.lines += ["", "**Finding:** with its commands limited to "
+                          + " and ".join(f"{r.p('follower.v_max'):g} m/s" for r in pd_lim)
+                          + ", the PD law (69) " + (
+                              "converges in none of these runs." if not conv else
+                              "converges at " + ", ".join(f"{r.p('follower.v_max'):g} m/s"
+                                                          for r in conv) + " only.")]
+        sec.lines += [""]
     fig, ax = _fig(1, 2, 10, 3.2)
     for law, r in runs.items():
         _curve(ax[0, 0], r, "E", color=COLORS[law], lw=1.2, label=LAW_NAME[law])
@@ -417,7 +488,7 @@ def section_baseline(er: ExperimentResults, results: Results, out: Path
         a.set_xlabel("t [s]")
         a.grid(True, alpha=0.3)
         _legend(a, fontsize=8)
-    sec.lines += [_img(_save(fig, out, "baseline.png"), "E(t) and follower speed, PD vs Kanayama"),
+    sec.lines += [_img(_save(fig, out, "baseline.png"), "E(t) and follower speed per law"),
                   "", "Paper figures 22–24 (E(t) of refs. [13], [18] and the proposed method) "
                   "are not in the text we have; only their captions and the claims quoted below.",
                   ""]
@@ -428,31 +499,37 @@ def section_baseline(er: ExperimentResults, results: Results, out: Path
                       f"{fmt(None if lead is None else 100 * (lead / paper['R0'] - 1), '+.0f')} %)",
                       "The leader law does not depend on the follower law; the leader starts "
                       "5.8 m from the reference and the RMSE counts that approach.",
-                      ka_text="same leader"))
+                      ka_text="same leader", la_text="same leader"))
 
-    def m1(r: RunResult | None) -> tuple[bool | None, str]:
+    def m1(law: str) -> tuple[bool | None, str]:
+        r = runs[law]
         if r is None or not r.ok:
             return None, "run failed"
         vals = {f: r.m(f"rmse_position.{f}") for f in ("R1", "R2", "R3")}
         ok = all(abs(v - paper[f]) <= PAPER_TOL * paper[f] for f, v in vals.items())
-        return ok, ", ".join(f"{f} {v:.3g} ({100 * (v / paper[f] - 1):+.0f} %)"
-                             for f, v in vals.items())
+        mean = sum(vals.values()) / 3
+        return ok, (", ".join(f"{f} {v:.3g} ({100 * (v / paper[f] - 1):+.0f} %)"
+                              for f, v in vals.items())
+                    + f", mean {mean:.3g} (paper {sum(paper[f] for f in vals) / 3:.3g})")
 
-    ok_pd, txt_pd = m1(pd)
-    ok_ka, txt_ka = m1(ka)
-    vs.append(verdict("M1", ok_pd, f"PD: {txt_pd}; Kanayama: {txt_ka}",
-                      "The PD law's full-run RMSE is dominated by its start-up transient (the 1/Ω "
-                      "guard acts while Ω crosses zero; follower speeds reach "
-                      f"{fmt(vpd, '.3g')} m/s); after it the error is centimetres (settled "
-                      "column). The duration of the paper's runs is not printed.", ok_ka))
-    vs.append(verdict("E1", None, f"stand-in only: largest follower speed in the first 5 s, PD "
-                      f"{fmt(vpd, '.3g')} m/s vs Kanayama {fmt(vka, '.3g')} m/s",
+    btxt = ", ".join(f"{f} {fmt(bound.get(f), '.3g')}" for f in ("R1", "R2", "R3"))
+    vs.append(judged("M1", m1,
+                     "The PD law's full-run RMSE is dominated by its start-up transient (the 1/Ω "
+                     "guard acts while Ω crosses zero; follower speeds reach "
+                     f"{fmt(peaks['pd'], '.3g')} m/s); after it the error is centimetres "
+                     "(settled column). The duration of the paper's runs is not printed. Speed "
+                     f"bound: a robot never faster than 10 m/s cannot go below {btxt} m over "
+                     f"these {dur} s even knowing its slot exactly, so the paper's R1 = 2.6425 "
+                     "implies speeds above 10 m/s or a longer run (README, the 70 s table)."))
+    vs.append(verdict("E1", None, "stand-in only: largest follower speed in the first 5 s, "
+                      + ", ".join(f"{LAW_SHORT[k]} {fmt(v, '.3g')} m/s" for k, v in peaks.items()),
                       "Ref. [13]'s backstepping controller is not implemented. Kanayama (1990) is "
                       "a Lyapunov-based kinematic tracking law of the same family, used here as "
                       "a non-singular stand-in, not as ref. [13]: against it our PD law has the "
                       "larger velocity peaks, not the smaller.", ka_text="n/a"))
-    vs.append(verdict("E2", None, f"stand-in only: largest E before T/3, PD {fmt(epd)} vs "
-                      f"Kanayama {fmt(eka)} (both on the distributed estimator)",
+    vs.append(verdict("E2", None, "stand-in only: largest E before T/3, "
+                      + ", ".join(f"{LAW_SHORT[k]} {fmt(v)}" for k, v in trans.items())
+                      + " (all on the distributed estimator)",
                       "Ref. [18]'s distributed-observer controller is not implemented; our "
                       "centralized and consensus baselines (§4.6 below) are not it either.",
                       ka_text="n/a"))
@@ -575,9 +652,7 @@ def section_trajectories(er: ExperimentResults, results: Results, out: Path
     for cid, fn, reason in (("T1", t1, line_note), ("T2", t2, "The circle is the smooth "
                             "reference shape of comparison (the line fails for the reason of T1)."),
                             ("T3", t3, line_note)):
-        okp, tp = fn("pd")
-        okk, tk = fn("kanayama")
-        vs.append(verdict(cid, okp, f"PD: {tp}. Kanayama: {tk}", reason, okk))
+        vs.append(judged(cid, fn, reason))
     sec.lines += _verdict_lines(vs)
     return sec, vs
 
@@ -688,16 +763,18 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
 
     def d2(law: str) -> tuple[bool | None, str]:
         r0, r50, r100 = at(law, 0), at(law, 50), at(law, 100)
-        vals = [r.m("rmse_settled_followers_mean") if r else None for r in (r0, r50, r100)]
-        if any(v is None for v in vals):
+        full = [r.m("rmse_followers_mean") if r else None for r in (r0, r50, r100)]
+        if any(v is None for v in full):
             return None, "run missing"
-        ok = all(v <= (1 + REL) * vals[0] for v in vals[1:])
-        conv = [fmt(r.m("convergence_time_s"), ".1f", " s") if r.m("converged") else "never"
+        ok = all(v <= (1 + REL) * full[0] for v in full[1:])
+        conv = [fmt(r.m("follower_convergence_s"), ".1f", " s")
+                if r.m("follower_convergence_s") is not None else "never"
                 for r in (r0, r50, r100)]
-        full = [r.m("rmse_followers_mean") for r in (r0, r50, r100)]
-        return ok, (f"settled RMSE {vals[0]:.3g} / {vals[1]:.3g} / {vals[2]:.3g} m at 0/50/100 ms "
-                    f"(×{vals[2] / vals[0]:.0f} at 100 ms); full-run {fmt(full[0])} / "
-                    f"{fmt(full[1])} / {fmt(full[2])} m; E converges at {' / '.join(conv)}")
+        settled = [r.m("rmse_settled_followers_mean") for r in (r0, r50, r100)]
+        return ok, (f"full-run RMSE {full[0]:.3g} / {full[1]:.3g} / {full[2]:.3g} m at 0/50/100 "
+                    f"ms ({100 * (full[2] / full[0] - 1):+.0f} % at 100 ms); settled "
+                    f"{fmt(settled[0])} / {fmt(settled[1])} / {fmt(settled[2])} m; followers "
+                    f"converge at {' / '.join(conv)}")
 
     def d3(law: str) -> tuple[bool | None, str]:
         r0, r200 = at(law, 0), at(law, 200)
@@ -705,7 +782,8 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
         b = r200.m("E_transient_max") if r200 else None
         if a is None or b is None:
             return None, "run missing"
-        return b <= (1 + REL) * a, f"transient max E {a:.3g} (0 ms) vs {b:.3g} (200 ms)"
+        return abs(b - a) <= REL * a, (f"transient max E {a:.3g} (0 ms) vs {b:.3g} (200 ms), "
+                                       f"{100 * (b / a - 1):+.0f} %")
 
     def d4(law: str) -> tuple[bool | None, str]:
         r = at(law, 200)
@@ -723,9 +801,7 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
                             ("D2", d2, lag_note), ("D3", d3, "The transient is the start-up "
                              "(robots start 10–40 m from their slots); a delay changes it "
                              "little."), ("D4", d4, lag_note)):
-        okp, tp = fn("pd")
-        okk, tk = fn("kanayama")
-        vs.append(verdict(cid, okp, f"PD: {tp}. Kanayama: {tk}", reason, okk))
+        vs.append(judged(cid, fn, reason))
 
     # --- the search ------------------------------------------------------------------------------
     ext: list[str] = []
@@ -772,7 +848,7 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
                 f"`{_graph_of(cyc)}`, Kanayama), same delays:", ""]
         ext += table(["delay [ms]", "E late max", "shape err late max", "diverged"], crow)
         ext += [""]
-    fig, ax = _fig(1, 3, 14, 3.6)
+    fig, ax = _fig(1, len(LAWS) + 1, 18, 3.6)
     for n, law in enumerate(LAWS):
         for d, shade in zip(PAPER_DELAYS, ("#08306b", "#2171b5", "#6baed6", "#c6dbef"),
                             strict=True):
@@ -780,7 +856,7 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
         ax[0, n].set_title(f"E(t), {LAW_NAME[law]} (log)", fontsize=10)
         ax[0, n].set_xlabel("t [s]")
         _legend(ax[0, n], fontsize=8)
-    c = ax[0, 2]
+    c = ax[0, len(LAWS)]
     for law in LAWS:
         pairs = [(d, r) for d, r in _delay_runs(chain, law) if r.ok and d <= 400]
         c.plot([d for d, _ in pairs], [r.m("shape_late_max") for _, r in pairs], "o-", ms=3,
@@ -818,7 +894,8 @@ def section_delay(er: ExperimentResults, results: Results, out: Path
                       "known to stay stable for any constant delay — the γτ < π/2 bound is for "
                       "a robot's own state delayed too. Our runs agree: bounded up to 1 s, in "
                       "the chain and with cycles (the error is large but no longer grows). What "
-                      "delay costs here is accuracy. " + pred, d5_ok["kanayama"]))
+                      "delay costs here is accuracy. " + pred, d5_ok["kanayama"],
+                      la=d5_ok["lookahead"]))
     sec.lines += _verdict_lines(vs[:4])
     return sec, vs, ext + _verdict_lines(vs[4:])
 
@@ -876,22 +953,25 @@ def section_gains(er: ExperimentResults, results: Results, out: Path
                            [[f"{a:g}", *[fmt(grid[(a, b)].m(key), spec) if (a, b) in grid else "—"
                                          for b in k2s]] for a in k1s])
         sec.lines += [""]
-    ka_rows = []
-    ka = []
-    for c in er.cases.values():
-        if c.name.startswith("kanayama-"):  # kanayama-60 … kanayama-140: gains × 0.6 … 1.4
-            r = c.runs[0] if c.runs else None
-            ka.append((int(c.name.rsplit("-", 1)[1]) / 100.0, r))
-    ka.sort(key=lambda x: x[0])
-    for f, r in ka:
-        ka_rows.append([f"×{f:g}", fmt(r.m("rmse_settled_followers_mean") if r else None),
-                        fmt(r.m("rmse_followers_mean") if r else None),
-                        fmt(r.m("convergence_time_s") if r else None, ".2f"),
-                        fmt(r.m("held") if r else None)])
-    if ka_rows:
-        sec.lines += ["Kanayama law (has no K1, K2): its gains Kx, Ky, Kθ scaled together:", ""]
-        sec.lines += table(["gains", "settled RMSE", "full-run RMSE", "E converged at", "held"],
-                           ka_rows, "lrrrl")
+    scaled: dict[str, list[tuple[float, RunResult | None]]] = {}
+    for c in er.cases.values():  # kanayama-60 … lookahead-140: that law's gains × 0.6 … 1.4
+        law, _, pct = c.name.rpartition("-")
+        if law in ("kanayama", "lookahead") and pct.isdigit():
+            scaled.setdefault(law, []).append((int(pct) / 100.0, c.runs[0] if c.runs else None))
+    for law, what in (("kanayama", "its gains Kx, Ky, Kθ scaled together"),
+                      ("lookahead", "its gain kp scaled (d = 0.5 m, limits 10 m/s, 10 rad/s)")):
+        pts = sorted(scaled.get(law, []), key=lambda x: x[0])
+        scaled[law] = pts
+        rows_l = [[f"×{f:g}", fmt(r.m("rmse_settled_followers_mean") if r else None),
+                   fmt(r.m("rmse_followers_mean") if r else None),
+                   fmt(r.m("convergence_time_s") if r else None, ".2f"),
+                   fmt(r.m("held") if r else None)] for f, r in pts]
+        if rows_l:
+            sec.lines += [f"{LAW_SHORT[law]} law (has no K1, K2): {what}:", ""]
+            sec.lines += table(["gains", "settled RMSE", "full-run RMSE", "E converged at",
+                                "held"], rows_l, "lrrrl")
+            sec.lines += [""]
+
     fig, ax = _fig(1, 3, 13, 3.6)
     for n, (key, title) in enumerate((("rmse_settled_followers_mean", "settled RMSE [m]"),
                                       ("convergence_time_s", "E converged at [s]"))):
@@ -916,9 +996,11 @@ def section_gains(er: ExperimentResults, results: Results, out: Path
     diag = [(f, r) for f, r in diag if r is not None and r.ok]
     b.plot([f for f, _ in diag], [r.m("rmse_settled_followers_mean") for _, r in diag], "o-",
            color=COLORS["pd"], label="PD, K1 and K2 × f")
-    b.plot([f for f, r in ka if r and r.ok], [r.m("rmse_settled_followers_mean")
-                                              for f, r in ka if r and r.ok], "s-",
-           color=COLORS["kanayama"], label="Kanayama, all gains × f")
+    for law, lab in (("kanayama", "Kanayama, all gains × f"), ("lookahead", "lookahead, kp × f")):
+        pts = scaled[law]
+        b.plot([f for f, r in pts if r and r.ok], [r.m("rmse_settled_followers_mean")
+                                                   for f, r in pts if r and r.ok], "s-",
+               color=COLORS[law], label=lab)
     b.set_xlabel("gain factor f")
     b.set_title("settled RMSE vs factor [m]", fontsize=10)
     b.grid(True, alpha=0.3)
@@ -971,27 +1053,32 @@ def section_gains(er: ExperimentResults, results: Results, out: Path
         worst = max(r.m("shape_late_max") for r in rs)
         return not bad, f"{len(rs) - len(bad)}/{len(rs)} held, worst late shape error {worst:.3g} m"
 
-    ka_map = {f: r for f, r in ka}
-    ka_nom = ka_map.get(1.0)
+    def per_law(law: str, part: str) -> tuple[bool | None, str]:
+        if law == "pd":
+            g, nom = grid, nominal
+            lo, hi = diag_runs(True), diag_runs(False)
+        else:
+            g = {f: r for f, r in scaled[law] if r is not None}
+            nom = g.get(1.0)
+            lo, hi = [g.get(0.6), g.get(0.8)], [g.get(1.2), g.get(1.4)]
+        if part == "G1":
+            return g1(g, nom)
+        if part == "G2":
+            return g2(lo, nom)
+        if part == "G3":
+            return g3(hi, nom)
+        return g4(g.values())
+
     vs = []
-    o1, t1 = g1(grid, nominal)
-    k1_, kt1 = g1({f: r for f, r in ka_map.items() if r is not None}, ka_nom)
-    vs.append(verdict("G1", o1, f"PD: {t1}. Kanayama: {kt1}", "The settled error is set by the "
-                      "estimator and the leader, not by K1, K2; the full-run RMSE (start-up "
-                      "transient) does depend on them, see the second grid.", k1_))
-    o2, t2 = g2(diag_runs(True), nominal)
-    k2_, kt2 = g2([ka_map.get(0.6), ka_map.get(0.8)], ka_nom)
-    vs.append(verdict("G2", o2, f"PD: {t2}. Kanayama: {kt2}", "Both parts must hold. E's "
-                      "convergence time is printed but is not the response measure: it is set "
-                      "by the leader and the estimator (≈ 12.5 s at every gain).", k2_))
-    o3, t3 = g3(diag_runs(False), nominal)
-    k3_, kt3 = g3([ka_map.get(1.2), ka_map.get(1.4)], ka_nom)
-    vs.append(verdict("G3", o3, f"PD: {t3}. Kanayama: {kt3}",
-                      "The PD law's start-up transient (guard spikes) shrinks as K1, K2 grow.",
-                      k3_))
-    o4, t4 = g4(grid.values())
-    k4_, kt4 = g4(ka_map.values())
-    vs.append(verdict("G4", o4, f"PD: {t4}. Kanayama: {kt4}", "", k4_))
+    for cid, reason in (
+        ("G1", "The settled error is set by the estimator and the leader, not by K1, K2; the "
+         "full-run RMSE (start-up transient) does depend on them, see the second grid."),
+        ("G2", "Both parts must hold. E's convergence time is printed but is not the response "
+         "measure: it is set by the leader and the estimator."),
+        ("G3", "The PD law's start-up transient (guard spikes) shrinks as K1, K2 grow."),
+        ("G4", ""),
+    ):
+        vs.append(judged(cid, lambda law, cid=cid: per_law(law, cid), reason))
     sec.lines += _verdict_lines(vs)
     return sec, vs
 
@@ -1038,7 +1125,7 @@ def section_ablation(er: ExperimentResults, results: Results, out: Path
                              fmt(r.m("held"))])
     sec.lines += table(["network", "law", "variant", "RMSE followers (full)", "settled",
                         "E converged at", "E late max", "held"], rows, "lllrrrrl")
-    fig, ax = _fig(2, 2, 11, 6.0)
+    fig, ax = _fig(len(LAWS), 2, 11, 3.0 * len(LAWS))
     for i, law in enumerate(LAWS):
         for j, cond in enumerate(("ideal", "degraded")):
             a = ax[i, j]
@@ -1050,7 +1137,7 @@ def section_ablation(er: ExperimentResults, results: Results, out: Path
             a.set_title(f"E(t), {LAW_NAME[law]}, {cond} network (log)", fontsize=9)
             a.grid(True, alpha=0.3)
             _legend(a, fontsize=7)
-    for a in ax[1]:
+    for a in ax[-1]:
         a.set_xlabel("t [s]")
     sec.lines += ["", _img(_save(fig, out, "ablation.png"), "ablation E(t)"), "",
                   "Paper Figure 21 (ablation tracking error) is not in our text.", ""]
@@ -1111,20 +1198,15 @@ def section_ablation(er: ExperimentResults, results: Results, out: Path
                          f"{fmt(p.m('converged'))}")
         return _all(oks), "; ".join(parts) or "no runs"
 
-    vs = []
-    okp, tp = a1("pd")
-    okk, tk = a1("kanayama")
-    vs.append(verdict("A1", okp, f"settled RMSE / convergence, PD: {tp}. Kanayama: {tk}",
-                      "inf s = E never settles below the threshold.", okk))
-    okp, tp = a2("pd")
-    okk, tk = a2("kanayama")
-    vs.append(verdict("A2", okp, f"PD: {tp}. Kanayama: {tk}", "Where neither converges, only "
-                      "the error is compared.", okk))
+    vs = [judged("A1", a1, "inf s = E never settles below the threshold.",
+                 prefix="settled RMSE / convergence, "),
+          judged("A2", a2, "Where neither converges, only the error is compared.")]
     okp, tp = a3()
     vs.append(verdict("A3", okp, tp, "With K2 = 0 the imposed dynamics ÿ_e = −K1 y_e have no "
                       "damping: the lateral error oscillates instead of decaying (the "
                       "characteristic s² + K1 = 0 of eq. 69 has roots on the imaginary axis), "
-                      "so \"P only\" cannot be \"moderate\" in this law.", ka_text="n/a"))
+                      "so \"P only\" cannot be \"moderate\" in this law.", ka_text="n/a",
+                      la_text="n/a"))
     sec.lines += _verdict_lines(vs)
     return sec, vs
 
@@ -1238,9 +1320,7 @@ def section_disturbances(er: ExperimentResults, results: Results, out: Path
     for cid, fn, reason in (("S1", s1, "The leader law is the same under both follower laws."),
                             ("S2", s2, "Shape error = the followers' pattern distortion, "
                              "wherever the pattern is."), ("S3", s3, "")):
-        okp, tp = fn("pd")
-        okk, tk = fn("kanayama")
-        vs.append(verdict(cid, okp, f"PD: {tp}. Kanayama: {tk}", reason, okk))
+        vs.append(judged(cid, fn, reason))
     sec.lines += _verdict_lines(vs)
     return sec, vs
 
@@ -1295,7 +1375,7 @@ def section_strategies(er: ExperimentResults, results: Results, out: Path,
                       "over the late window ≥ the shape margin):", ""]
         sec.lines += table(["condition", *[KIND_NAME[k] for k in KINDS]], rows)
         sec.lines += [""]
-    fig, ax = _fig(1, 2, 13, 4.4, bottom_in=1.3)
+    fig, ax = _fig(1, len(LAWS), 19, 4.4, bottom_in=1.3)
     for n, law in enumerate(LAWS):
         a = ax[0, n]
         width = 0.27
@@ -1342,12 +1422,16 @@ def section_strategies(er: ExperimentResults, results: Results, out: Path,
             parts.append(f"{label}: {a:.3g} vs {b:.3g} m")
         return _all(oks), "; ".join(parts) or "no runs"
 
+    def fconv(r: RunResult) -> float:
+        c = r.m("follower_convergence_s")
+        return math.inf if c is None else float(c)
+
     def m4(law: str) -> tuple[bool | None, str]:
         p, c = get("ideal", "distributed", law), get("ideal", "consensus", law)
         if p is None or c is None or not p.ok or not c.ok:
             return None, "run missing"
         a, b = p.m("rmse_settled_followers_mean"), c.m("rmse_settled_followers_mean")
-        ok = _conv(p) < (1 - CHANGE) * _conv(c) and a < (1 - CHANGE) * b
+        ok = fconv(p) < (1 - CHANGE) * fconv(c) and a < (1 - CHANGE) * b
         extra = []
         for shape in SHAPES:
             cr = traj.case(shape) if traj else None
@@ -1357,7 +1441,8 @@ def section_strategies(er: ExperimentResults, results: Results, out: Path,
             if rp and rc and rp.ok and rc.ok:
                 extra.append(f"{shape} {fmt(rc.m('rmse_settled_followers_mean'))} vs "
                              f"{fmt(rp.m('rmse_settled_followers_mean'))} m")
-        return ok, (f"converged at {_conv(p):.2f} vs consensus {_conv(c):.2f} s, settled "
+        return ok, (f"followers converged at {fconv(p):.2f} vs consensus {fconv(c):.2f} s "
+                    f"(E(t): {_conv(p):.2f} vs {_conv(c):.2f} s), settled "
                     f"{a:.3g} vs {b:.3g} m" + (f"; by shape (consensus vs proposed): "
                                                f"{', '.join(extra)}" if extra else ""))
 
@@ -1392,9 +1477,7 @@ def section_strategies(er: ExperimentResults, results: Results, out: Path,
         ("M4", m4, "Settled RMSE by trajectory shape shows where the estimator helps most."),
         ("M5", m5, "Settled window starts at T/3, before every event here."),
     ):
-        okp, tp = fn("pd")
-        okk, tk = fn("kanayama")
-        vs.append(verdict(cid, okp, f"PD: {tp}. Kanayama: {tk}", reason, okk))
+        vs.append(judged(cid, fn, reason))
     sec.lines += _verdict_lines(vs)
     return sec, vs
 
@@ -1689,23 +1772,71 @@ def build(results: Results) -> tuple[list[Section], list[Verdict], list[Check]]:
 
 
 def summary_lines(verdicts: Sequence[Verdict], checks: Sequence[Check]) -> list[str]:
-    counts = {w: sum(v.verdict == w for v in verdicts)
+    """The verdict table. Only the paper's claims are tallied; notes of ours (D5) are listed
+    after them, with their verdict, outside the count."""
+    claims = [v for v in verdicts if v.claim.source == "paper"]
+    notes = [v for v in verdicts if v.claim.source != "paper"]
+    counts = {w: sum(v.verdict == w for v in claims)
               for w in ("reproduced", "not reproduced", "not testable")}
     lines = ["## Verdicts", "",
-             f"{len(verdicts)} claims: **{counts['reproduced']} reproduced, "
+             f"{len(claims)} claims of the paper: **{counts['reproduced']} reproduced, "
              f"{counts['not reproduced']} not reproduced, {counts['not testable']} not "
-             "testable.** Each is judged for the paper's method as we implement it (estimator "
-             "(43) + PD law (69) with our 1/Ω floor guard); the last column applies the same "
-             "criterion to the Kanayama law on the same estimate. Numbers and reasons: in the "
-             "sections below.", ""]
+             "testable**" + (f" (and {len(notes)} note(s) of ours, not counted: "
+                             + ", ".join(v.claim.id for v in notes) + ")" if notes else "")
+             + ". Each is judged for the paper's method as we implement it (estimator "
+             "(43) as printed + PD law (69) with our 1/Ω floor guard); the last two columns "
+             "apply the same criterion to the Kanayama law and to our lookahead law on the same "
+             "estimate. Numbers and reasons: in the sections below.", ""]
     rows = [[v.claim.id, v.claim.section, f"“{_short(v.claim.quote, 110)}”"
              + ("" if v.claim.source == "paper" else f" ({v.claim.source})"),
-             f"**{v.verdict}**", v.kanayama] for v in verdicts]
-    lines += table(["claim", "§", "the paper says", "verdict", "with Kanayama"], rows, "lllll")
+             f"**{v.verdict}**" if v.claim.source == "paper" else f"{v.verdict} (not counted)",
+             v.kanayama, v.lookahead] for v in [*claims, *notes]]
+    lines += table(["claim", "§", "the paper says", "verdict", "with Kanayama",
+                    "with lookahead"], rows, "llllll")
     if checks:
         lines += ["", "Checks of this project (issue 4 acceptance):", ""]
         lines += table(["check", "result"], [[c.name, "pass" if c.ok else (
             "FAIL" if c.ok is False else "not run")] for c in checks], "ll")
+    return [*lines, ""]
+
+
+_OLD_VERDICT = re.compile(r"^\*\*([A-Z]\d+) — (REPRODUCED|NOT REPRODUCED|NOT TESTABLE)\.\*\*")
+_OLD_LAW = re.compile(r"\| ([A-Z]\d+) \| [^|]* \| .*? \| [^|]* \| (holds|does not hold|n/a|"
+                      r"same leader) \|")
+
+
+def changes_lines(previous: str | None, verdicts: Sequence[Verdict]) -> list[str]:
+    """The closing note: every verdict that differs from the ``previous`` page's (its text), and
+    why — a criterion changed (:data:`CRITERION_CHANGES`) or, with the same criterion, the runs
+    changed (the default reading of (43), the Ω of (69): issue 18)."""
+    if not previous:
+        return []
+    old: dict[str, str] = {}
+    old_ka: dict[str, str] = {}
+    for line in previous.splitlines():
+        m = _OLD_VERDICT.match(line)
+        if m:
+            old[m.group(1)] = m.group(2).lower()
+        m = _OLD_LAW.match(line)
+        if m:
+            old_ka[m.group(1)] = m.group(2)
+    rows = []
+    for v in verdicts:
+        why = CRITERION_CHANGES.get(v.claim.id)
+        was, ka_was = old.get(v.claim.id), old_ka.get(v.claim.id)
+        if was == v.verdict and ka_was in (None, v.kanayama) and not why:
+            continue
+        if why is None:
+            why = ("same criterion; the runs changed: the scenario now reads (43) as printed "
+                   "(γ on the leader terms only) and divides (69) by the estimate's heading rate")
+        rows.append([v.claim.id, was or "—", v.verdict, ka_was or "—", v.kanayama, why])
+    lines = ["## What changed since the previous page", ""]
+    if not rows:
+        return [*lines, "No verdict changed.", ""]
+    lines += ["Every claim whose verdict (or the Kanayama column) differs from the page this one "
+              "replaced, or whose criterion changed (issue 18). The lookahead column is new.", ""]
+    lines += table(["claim", "verdict before", "now", "Kanayama before", "now", "why"], rows,
+                   "llllll")
     return [*lines, ""]
 
 
@@ -1722,10 +1853,16 @@ def definitions_lines(results: Results) -> list[str]:
         "poses, offsets as printed; our reading of the lost signs; the graph of Figure 4, not in "
         "the text, read as the chain R0 → R1 → R2 → R3), 60 s at dt = 0.01 s, in-process "
         "lockstep simulator unless a table says `up`.",
-        "- Follower laws: **PD** = eqs. (61) + (69), the paper's law, with our guard of its 1/Ω "
-        "singularity (|Ω| floored at 0.2 rad/s; the paper is silent, the unguarded law "
-        "diverges); **Kanayama** = the non-singular Kanayama (1990) law tracking the same "
-        "estimated goal, our comparison law, not the paper's.",
+        "- Estimator: eq. (43) as printed (`estimator.reading = \"paper\"`: γ on the leader "
+        "term of every line, 43a–e); the follower hears the leader's state of the previous tick "
+        "(our hosts' timing rule).",
+        "- Follower laws: **PD** = eqs. (61) + (69), the paper's law, dividing by the estimate's "
+        "heading rate Ω = ω̂ − Hθ̃ as (65)–(69) print it (`follower.omega = \"estimate\"`), with "
+        "our guard of its 1/Ω singularity (|Ω| floored at 0.2 rad/s; the paper is silent, the "
+        "unguarded law diverges); **Kanayama** = the non-singular Kanayama (1990) law tracking "
+        "the same estimated goal, our comparison law, not the paper's; **lookahead** = ours: "
+        "a point 0.5 m ahead of the robot tracks the goal (shifted 0.5 m along the estimated "
+        "heading) with feed-forward plus kp = 4 1/s, commands clipped at 10 m/s and 10 rad/s.",
         "- RMSE (full) = sqrt(mean_t |p_i − p_i*|²) over the whole run, t = 0 included (the "
         "paper's metric, DIGEST §8). **Settled** RMSE: the same over t ≥ T/3 (20–60 s), after "
         "the start-up transient. E(t) = §4.4's total formation error; *converged* = E(t) stays "

@@ -40,14 +40,20 @@ def test_quick_report_has_a_verdict_for_every_claim_and_its_figures(tmp_path, mo
     assert res.exit_code == 0, res.output
     page = (out / "README.md").read_text(encoding="utf-8")
     assert "QUICK MODE" in page
+    paper_claims = [c for c in CLAIMS if c.source == "paper"]
     for claim in CLAIMS:
-        row = re.search(rf"^\| {claim.id} \| [^|]+ \| .+ \| {VERDICT} \| [^|]+ \|$", page, re.M)
+        counted = VERDICT if claim.source == "paper" else (
+            r"(reproduced|not reproduced|not testable) \(not counted\)")
+        # columns: claim, §, quote, verdict, with Kanayama, with lookahead
+        row = re.search(rf"^\| {claim.id} \| [^|]+ \| .+ \| {counted} \| [^|]+ \| [^|]+ \|$",
+                        page, re.M)
         assert row, f"no verdict row for {claim.id}"
         assert re.search(rf"^\*\*{claim.id} — (REPRODUCED|NOT REPRODUCED|NOT TESTABLE)\.\*\*",
                          page, re.M), f"no verdict paragraph for {claim.id}"
-    n = re.search(r"(\d+) claims: \*\*(\d+) reproduced, (\d+) not reproduced, (\d+) not testable",
-                  page)
-    assert n and int(n.group(1)) == len(CLAIMS) == sum(int(n.group(i)) for i in (2, 3, 4))
+    n = re.search(r"(\d+) claims of the paper: \*\*(\d+) reproduced, (\d+) not reproduced, "
+                  r"(\d+) not testable", page)
+    assert n and int(n.group(1)) == len(paper_claims) == sum(int(n.group(i)) for i in (2, 3, 4))
+    assert len(paper_claims) == 25 and [c.id for c in CLAIMS if c.source != "paper"] == ["D5"]
     # claims that need controllers we do not have are never marked reproduced
     for cid in ("E1", "E2"):
         assert re.search(rf"^\| {cid} \| .* \| \*\*not testable\*\* \|", page, re.M)
