@@ -51,7 +51,7 @@ KIND = "estimator.kind"
 LAWS = ("pd", "kanayama", "lookahead")
 LAW_NAME = {"pd": "PD (eq. 69, our 1/Ω guard)", "p": "P only (K2 = 0)",
             "kanayama": "Kanayama (comparison)",
-            "lookahead": "lookahead (ours, |v| ≤ 10 m/s, |ω| ≤ 10 rad/s)"}
+            "lookahead": "lookahead (ours, speed ≤ 10 m/s, turn rate ≤ 10 rad/s)"}
 LAW_SHORT = {"pd": "PD", "p": "P only", "kanayama": "Kanayama", "lookahead": "Lookahead"}
 KIND_NAME = {"distributed": "proposed (estimator 43)", "centralized": "centralized",
              "consensus": "consensus, no estimator"}
@@ -462,11 +462,12 @@ def section_baseline(er: ExperimentResults, results: Results, out: Path
                           fmt(r.m("final_position_error_max")), fmt(r.m("converged")),
                           fmt(r.m("held")), fmt(r.m("v_peak"), ".3g")])
         sec.lines += ["Actuator limits (issue 18, beyond the paper): every law with its commands "
-                      "clipped at |v| ≤ v_max, |ω| ≤ ω_max (the lookahead law's own default is "
-                      "10 m/s, 10 rad/s). Does the paper's law converge at all with a limit of "
+                      "clipped at speed ≤ v_max, turn rate ≤ ω_max (the lookahead law's own "
+                      "default is 10 m/s, 10 rad/s). Does the paper's law converge at all with a "
+                      "limit of "
                       "20 m/s or less?", ""]
         sec.lines += table(["law", "v_max [m/s]", "ω_max [rad/s]", "RMSE followers (full)",
-                            "largest final err [m]", "E converged", "held", "peak |v|"], lrows,
+                            "largest final err [m]", "E converged", "held", "peak speed"], lrows,
                            "lrrrrllr")
         pd_lim = [r for r in lim.runs if r.p(LAW) == "pd" and r.ok]
         if pd_lim:
@@ -1866,7 +1867,10 @@ def definitions_lines(results: Results) -> list[str]:
         "- RMSE (full) = sqrt(mean_t |p_i − p_i*|²) over the whole run, t = 0 included (the "
         "paper's metric, DIGEST §8). **Settled** RMSE: the same over t ≥ T/3 (20–60 s), after "
         "the start-up transient. E(t) = §4.4's total formation error; *converged* = E(t) stays "
-        "below the topology's threshold (0.5) from some time to the end.",
+        "below the topology's threshold (0.5) from some time to the end; the *followers' "
+        "convergence* (M4, D2) is the same test on E(t) with the leader's actual pose in place of "
+        "the reference (E(t) itself also holds the leader's tracking error, so it cannot "
+        "converge before the leader does).",
         "- **Shape error** = max over follower pairs |(p_i − p_j) − (Δ_i − Δ_j)|, the distortion "
         "of the followers' triangle wherever it is; **shape margin** = half the smallest "
         "distance between two followers' slots (0.75 m for the triangle: beyond it two followers "
