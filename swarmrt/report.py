@@ -859,15 +859,25 @@ def _facts(run: RunData) -> list[str]:
                    f"α = {topo.leader.alpha:g}, φ = {topo.leader.phi:g}"),
         ("estimator", f"{topo.estimator.kind}, γ = {topo.estimator.gamma:g}, μ = "
                       f"({topo.estimator.mu1:g}, {topo.estimator.mu2:g}, {topo.estimator.mu3:g}, "
-                      f"{topo.estimator.mu4:g})"),
+                      f"{topo.estimator.mu4:g}), reading {topo.estimator.reading}"),
         ("follower", f"{topo.follower.controller}, K = ({topo.follower.k1:g}, {topo.follower.k2:g},"
                      f" {topo.follower.k3:g}), guard {topo.follower.guard} "
-                     f"(ω_min = {topo.follower.omega_min:g} rad/s)"),
+                     f"(ω_min = {topo.follower.omega_min:g} rad/s), Ω {topo.follower.omega}"
+                     + _limits_text(topo)),
         ("graph", ", ".join(f"{a}→{b}" for a, b in topo.effective_edges()) or "—"),
         ("seed", f"{topo.sim.seed}"),
         ("faults", "; ".join(_fault_text(f) for f in topo.faults) or "none"),
     ]
     return [f"- **{k}**: {v}" for k, v in facts]
+
+
+def _limits_text(topo: Any) -> str:
+    """``", limits 10 m/s, 10 rad/s"`` (or ``", no limits"``): the follower's command limits."""
+    v, w = topo.follower.limits()
+    if math.isinf(v) and math.isinf(w):
+        return ", no limits"
+    return (f", limits {'∞' if math.isinf(v) else format(v, 'g')} m/s, "
+            f"{'∞' if math.isinf(w) else format(w, 'g')} rad/s")
 
 
 def _fault_text(f: Any) -> str:
