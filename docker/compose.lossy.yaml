@@ -21,4 +21,5 @@ services:
               "--connect", "udp/router:7447"]
 
 networks:
-  lossy: {}
+  lossy:
+    internal: true

@@ -88,10 +88,11 @@ services:
               "--set", "sim.duration=${SWARMRT_DURATION:-60}", "--clock", "${SWARMRT_CLOCK:-lockstep}",
               "--connect", "tcp/router-b:7447"]
 
+# internal: nothing needs a route beyond these containers
 networks:
-  host-a: {}
-  host-b: {}
-  wan: {}
+  host-a: {internal: true}
+  host-b: {internal: true}
+  wan: {internal: true}
 
 volumes:
   runs: {}

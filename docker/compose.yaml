@@ -83,5 +83,10 @@ services:
               "--set", "sim.duration=${SWARMRT_DURATION:-60}", "--clock", "${SWARMRT_CLOCK:-lockstep}",
               "--connect", "tcp/router:7447"]
 
+# internal: the swarm needs nothing beyond its own containers (no route out of the network)
+networks:
+  default:
+    internal: true
+
 volumes:
   runs: {}

@@ -8,8 +8,8 @@ Without an engine (checked always):
 * the compose files' structure: a router (two in two-hosts), a plant, a supervisor and one service
   per robot of topologies/triangle.toml; every command parses with swarmrt's own command line;
   every client connects to a router on a network it shares with it; the routers end with the run
-  (--until-run-end); one run folder on a volume; nothing published on the host; the default
-  duration is the scenario's;
+  (--until-run-end); one run folder on a volume; nothing published on the host, every network
+  internal (no route out of it); the default duration is the scenario's;
 * the Dockerfile (its base, what it copies) and docker/requirements.txt (pyproject.toml's
   dependencies less matplotlib and rerun-sdk, same specifiers).
 
@@ -221,6 +221,10 @@ def test_compose_services_match_the_topology_and_the_cli(path, monkeypatch):
             assert volume.split(":")[0] in compose["volumes"]
             assert str(ns.run_dir).startswith("/runs/")
     assert run_dirs["plant"] == run_dirs["supervisor"]  # one run folder, on the shared volume
+    # every network the services use is the project's own and internal (no route out of it)
+    used = {n for svc in services.values() for n in _networks(svc)}
+    assert used == set(compose["networks"])
+    assert all(net.get("internal") is True for net in compose["networks"].values())
     if path == TWO_HOSTS:  # two hosts: clients of each router, a network each, routers linked
         hosts = {n: _networks(s) for n, s in services.items() if n not in routers}
         assert {h for nets in hosts.values() for h in nets} == {"host-a", "host-b"}
@@ -237,6 +241,7 @@ def test_lossy_override_puts_r3_alone_on_udp(monkeypatch):
     _, r3 = _parse_cli(lossy["robot-r3"]["command"], monkeypatch)
     assert r3.robot == "R3" and r3.connect == ["udp/router:7447"]
     assert lossy["robot-r3"]["networks"] == ["lossy"]
+    assert _load(LOSSY)["networks"]["lossy"]["internal"] is True
     base = _load(COMPOSE)["services"]["robot-r3"]["command"]
     assert lossy["robot-r3"]["command"] == [a.replace("tcp/", "udp/") for a in base]
 
@@ -452,6 +457,11 @@ def _run_to_completion(p: Project) -> tuple[bytes, dict]:
     return csv, summary
 
 
+# the first test to use `image` may build it from nothing (debootstrap included)
+ENGINE_TEST_TIMEOUT = pytest.mark.timeout(BUILD_TIMEOUT_S + 2 * RUN_TIMEOUT_S)
+
+
+@ENGINE_TEST_TIMEOUT
 def test_compose_triangle_equals_sim(project, sim_csv):
     p = project([COMPOSE], SWARMRT_DURATION=f"{LOCKSTEP_S:g}")
     csv, summary = _run_to_completion(p)
@@ -460,6 +470,7 @@ def test_compose_triangle_equals_sim(project, sim_csv):
     assert csv == sim_csv, "the compose run's timeseries.csv differs from `swarmrt sim`'s"
 
 
+@ENGINE_TEST_TIMEOUT
 def test_two_hosts_two_routers_equal_sim(project, sim_csv):
     p = project([TWO_HOSTS], SWARMRT_DURATION=f"{LOCKSTEP_S:g}")
     csv, summary = _run_to_completion(p)
@@ -497,6 +508,7 @@ def _drop_fraction(final: dict[str, dict], src: str = "R2", dst: str = "R3") -> 
     return 1.0 - arrived / published
 
 
+@ENGINE_TEST_TIMEOUT
 def test_lossy_container_drop_fraction(project, tmp_path):
     for tool in ("nsenter", "nft"):
         if shutil.which(tool) is None:
@@ -527,8 +539,13 @@ def test_lossy_container_drop_fraction(project, tmp_path):
         r3_pid = p.container("robot-r3")["State"]["Pid"]
         _nft_drop_input(r3_pid, LOSS_PERCENT)  # after R3's session is up, before the first tick
         p.compose("up", "-d", "--no-build", "--no-deps", "plant", log=True)
-        assert p.wait_exit("plant", timeout=RUN_TIMEOUT_S) == 0, p.output()
-        nft_dropped = _nft_dropped(r3_pid)
+        # the rule's counter, read while R3's namespace exists (R3 may end at the stop order)
+        nft_dropped, deadline = 0, time.monotonic() + RUN_TIMEOUT_S
+        while p.container("plant")["State"]["Status"] != "exited":
+            assert time.monotonic() < deadline, f"the plant did not end\n{p.output()}"
+            nft_dropped = max(nft_dropped, _nft_dropped(r3_pid))
+            time.sleep(0.5)
+        assert p.wait_exit("plant", timeout=30) == 0, p.output()
         r3 = p.container("robot-r3")
         r3_was_running = r3["State"]["Status"] == "running"
         if r3_was_running:
@@ -559,7 +576,7 @@ def test_lossy_container_drop_fraction(project, tmp_path):
     plant = procs["plant"]
     misses = {r: plant["deadline_misses_by_robot"][r] / plant["ticks"] for r in ("R0", "R3")}
     print(f"lossy container (UDP, {LOSS_PERCENT} % of R3's input dropped in its namespace, "
-          f"{nft_dropped} packets): drop fraction R2->R3 = {drop:.3f} (final counters from the "
+          f"{nft_dropped}+ packets): drop fraction R2->R3 = {drop:.3f} (final counters from the "
           f"{'summary' if in_summary else 'tap'}; R3 still running at the plant's end: "
           f"{r3_was_running}); deadline misses "
           f"R3 {misses['R3']:.3f}, R0 {misses['R0']:.3f}; wall {summary['wall_time_s']:.1f} s")
