@@ -99,7 +99,7 @@ debootstrap_base() {
     local rootfs t0
     rootfs=$(mktemp -d /tmp/swarmrt-rootfs.XXXXXX)
     t0=$(date +%s)
-    say "debootstrap --variant=$VARIANT --include=$INCLUDE $SUITE from $MIRROR (about 2 minutes)"
+    say "debootstrap --variant=$VARIANT --include=$INCLUDE $SUITE from $MIRROR (2–5 minutes)"
     if ! debootstrap --variant="$VARIANT" --include="$INCLUDE" "$SUITE" "$rootfs" "$MIRROR" \
          > "$rootfs.log" 2>&1; then
       tail -5 "$rootfs.log" >&2

@@ -1,7 +1,7 @@
 # The triangle scenario (topologies/triangle.toml) as one container per role on a compose network:
 #   docker/build.sh                                       # or: docker compose -f … build
 #   docker compose -f docker/compose.yaml up              # (Debian 12: docker-compose -f …)
-#   docker compose -f docker/compose.yaml run --rm --entrypoint cat plant /runs/triangle/summary.json
+#   docker compose -f docker/compose.yaml run --rm --no-deps --entrypoint cat plant /runs/triangle/summary.json
 #   docker compose -f docker/compose.yaml down -v
 # The run ends by itself and every container with it: robots on the supervisor's stop order,
 # plant and supervisor when the run is over and the summary is written, and the router
