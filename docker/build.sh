@@ -57,6 +57,11 @@ case "$BASE_MODE" in auto|registry|debootstrap) ;; *) die "--base $BASE_MODE: us
 command -v docker >/dev/null || die "no docker client (Debian: apt-get install docker.io)"
 docker info >/dev/null 2>&1 || die "no Docker engine answers \`docker info\` (start dockerd)"
 "$PYTHON" -m pip --version >/dev/null 2>&1 || die "$PYTHON has no pip (--python PYTHON)"
+# one build at a time on this machine (a second one then finds the image up to date: --if-stale)
+if command -v flock >/dev/null; then
+  exec 9>"${TMPDIR:-/tmp}/swarmrt-docker-build.lock"
+  flock 9
+fi
 
 apt_mirror() {
   # the first Debian (not security) mirror of apt's sources, deb822 or one-line format
