@@ -76,7 +76,8 @@ apt_mirror() {
     u=$(awk '$1 == "deb" {for (i = 2; i <= NF; i++) if ($i ~ /^(http|https|file):/ && $i !~ /security/) {print $i; exit}}' "$f")
     [ -n "$u" ] && { echo "$u"; return; }
   done
-  echo http://deb.debian.org/debian
+  echo "build.sh: no Debian mirror in apt's sources (/etc/apt/sources.list*); pass --mirror URL" >&2
+  return 1
 }
 
 image_exists() { docker image inspect "$1" >/dev/null 2>&1; }
