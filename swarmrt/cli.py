@@ -406,7 +406,7 @@ def up(
         help="--plant ros2: start = place each odometry frame so that the first odometry is "
              "the robot's scenario pose; none = odometry is in the world frame")] = "none",
     ros2_watchdog: Annotated[float, typer.Option(
-        help="--plant ros2: odometry older than this [s] → cmd_vel (0, 0)")] = 0.5,
+        help="--plant ros2: odometry older than this many seconds → cmd_vel (0, 0)")] = 0.5,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
