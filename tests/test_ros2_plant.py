@@ -295,4 +295,8 @@ def test_ros2_plant_watchdog_when_a_robot_dies(tmp_path, router):  # noqa: F811
                      and kind == "MP"}
     assert mirror_topics == {"%tf", "%clock", "%R1%leader_estimate", "%R2%leader_estimate",
                              "%R3%leader_estimate"}
-    assert tf[0] == topo.ticks + 1  # /tf of the odometry poses, every tick
+    mirror_log = (tmp_path / "up" / "logs" / "ros2-mirror.log").read_text().strip()
+    print(f"/tf samples heard: {tf[0]} of {topo.ticks + 1}; {mirror_log.splitlines()[-1]}")
+    assert "0 incomplete /tf" in mirror_log  # the mirror had every pose of every tick …
+    assert 0 < tf[0] <= topo.ticks + 1  # … (what reached this test: Zenoh drops for a busy
+    # subscriber; test_ros2_mirror counts every sample exactly in lockstep)

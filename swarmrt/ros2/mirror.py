@@ -25,7 +25,8 @@ topic                       type                                content (tick k,
 
 Every value comes from one message of the run, unchanged: the same floats as ``timeseries.csv``
 row k. The mirror never publishes on a swarmrt key, so the run is the same with it or without
-it (lockstep: byte-identical ``timeseries.csv``). It stops after the run's ``run_end`` event.
+it (lockstep: byte-identical ``timeseries.csv``). It stops after the run's ``run_end`` event,
+once the messages still on their way have been mirrored (no message for ``DRAIN_S``).
 
 Odometry of tick k waits for the robot's command of tick k (its twist). When that command
 never comes (a robot lost, or a real-time deadline miss), odometry k goes out once the pose of
@@ -53,7 +54,8 @@ from swarmrt.topology import Topology
 CMD_TYPES = {"TwistStamped": rmsg.TWIST_STAMPED, "Twist": rmsg.TWIST}
 EST_KEYS = ("est_x", "est_y", "est_theta", "est_v", "est_omega")
 READY_LINE = "ros2-mirror ready"
-DRAIN_S = 0.3  # after run_end: messages still on their way
+DRAIN_S = 0.3  # after run_end: stop once no message came for this long …
+DRAIN_MAX_S = 10.0  # … or after this long (a mirror that lags behind a busy machine catches up)
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,7 @@ class _RobotState:
     poses: dict[int, tuple[float, float, float]] = field(default_factory=dict)
     cmds: dict[int, tuple[float, float]] = field(default_factory=dict)
     last_cmd: tuple[int, tuple[float, float]] | None = None
+    last_pose_k: int = -1
 
 
 class Mirror:
@@ -130,6 +133,7 @@ class Mirror:
         self.counters: dict[str, Any] = {"published": 0, "dropped_bad": 0, "tf_incomplete": 0,
                                          "odom_twist_inferred": 0}
         self.failures: list[BaseException] = []
+        self.last_sample_at = time.monotonic()  # of the newest swarmrt message handled
         self._subs: list = []
         self.node = Node(session, opts.node, self.store, domain=opts.domain, distro=opts.distro,
                          style=opts.key_style)  # type: ignore[arg-type]
@@ -170,6 +174,7 @@ class Mirror:
         except BadMessage:
             self.counters["dropped_bad"] += 1
             return None
+        self.last_sample_at = time.monotonic()
         key = str(sample.key_expr)
         key_id = {"pose": keys.last_chunk, "cmd": keys.robot_of}.get(kind)
         if ((key_id is not None and (m["id"] != key_id(key) or m["id"] not in self._robots))
@@ -191,10 +196,12 @@ class Mirror:
                 return
             rid, k, pose = m["id"], m["k"], m["pose"]
             st = self._robots[rid]
-            if k in st.poses:  # a repeated pose (real time repeats tick 0): mirrored once
+            if k <= st.last_pose_k:  # a repeated pose (real time repeats tick 0): mirrored once
                 return
-            st.poses[k] = pose
-            self._flush_odom(rid)
+            st.last_pose_k = k
+            if self.opts.robot_topics:  # odometry: the pose joined with the command of tick k
+                st.poses[k] = pose
+                self._flush_odom(rid)
             frames = self._tf.setdefault(k, {})
             frames[rid] = pose
             if len(frames) == len(self.ids):
@@ -215,20 +222,20 @@ class Mirror:
             st = self._robots[rid]
             if st.last_cmd is not None and k <= st.last_cmd[0]:
                 return  # the plant keeps a robot's first command of a tick; so does the mirror
-            st.cmds[k] = (v, w)
             st.last_cmd = (k, (v, w))
             stamp = k * self.dt_ns
-            if self.opts.cmd_type == "Twist":
-                self._put(f"/{rid}/cmd_vel", rmsg.twist(self.store, v, w))
-            else:
-                self._put(f"/{rid}/cmd_vel",
+            if self.opts.robot_topics:
+                st.cmds[k] = (v, w)
+                self._put(f"/{rid}/cmd_vel", rmsg.twist(self.store, v, w)
+                          if self.opts.cmd_type == "Twist" else
                           rmsg.twist_stamped(self.store, stamp, base_frame(rid), v, w))
             if all(key in diag for key in EST_KEYS):
                 ex, ey, eth, ev, ew = (diag[key] for key in EST_KEYS)
                 self._put(f"/{rid}/leader_estimate",
                           rmsg.odometry(self.store, stamp, self.opts.world_frame,
                                         f"{rid}/leader_estimate", ex, ey, eth, ev, ew))
-            self._flush_odom(rid)
+            if self.opts.robot_topics:
+                self._flush_odom(rid)
 
     def _flush_odom(self, rid: str, final: bool = False) -> None:
         """Publish every odometry of ``rid`` whose twist is known (see the module docstring)."""
@@ -253,8 +260,6 @@ class Mirror:
                                                     th, *twist))
             for j in sorted(j for j in st.cmds if j < k)[:-1]:  # the newest earlier one stays
                 del st.cmds[j]
-        for j in [j for j in self._live if j < newest_pose - 4]:
-            del self._live[j]
 
     def _on_clock(self, sample) -> None:
         with self._lock:
@@ -264,6 +269,8 @@ class Mirror:
             if m["k"] in self._live:  # real time repeats nothing on the clock; lockstep neither
                 return
             self._live[m["k"]] = set(m["live"])
+            for j in [j for j in self._live if j < m["k"] - 8]:  # odometry looks ≤ 2 ticks back
+                del self._live[j]
             self._put("/clock", rmsg.clock(self.store, m["k"] * self.dt_ns))
 
     def _on_event(self, sample) -> None:
@@ -286,8 +293,10 @@ def run_mirror(session, run_id: str, topology: Topology, opts: MirrorOptions,
         sys.stdout.flush()
         while not stop.is_set() and not mirror.done.wait(0.1):
             pass
-        if mirror.done.is_set() and not stop.is_set():
-            time.sleep(DRAIN_S)
+        until = time.monotonic() + DRAIN_MAX_S
+        while (mirror.done.is_set() and not stop.is_set() and time.monotonic() < until
+               and time.monotonic() - mirror.last_sample_at < DRAIN_S):
+            time.sleep(0.05)
     finally:
         mirror.close()
     if mirror.failures:

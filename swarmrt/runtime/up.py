@@ -439,8 +439,7 @@ class Launcher:
             for sub in subs:
                 sub.undeclare()
             session.close()
-        mon = self.children.get("monitor")
-        if mon is not None:
+        for mon in filter(None, (self.children.get("monitor"), self.children.get("ros2-mirror"))):
             try:  # it ends by itself after the last tick; give it a moment to flush the recording
                 mon.proc.wait(timeout=0.5 if self.stop.is_set() else MONITOR_FLUSH_S)
             except subprocess.TimeoutExpired:
