@@ -28,7 +28,8 @@ from tests.test_hostile import router  # noqa: F401  (the fixture: a router of t
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
-KANAYAMA = "follower.controller=kanayama"  # the non-singular law: no start-up speed bursts
+# the non-singular follower law: no start-up speed bursts (the PD law's reach thousands of m/s)
+ROBOT_SETTINGS = ("follower.controller=kanayama",)
 
 
 # -- pieces (no processes) -------------------------------------------------------------------------
@@ -174,7 +175,8 @@ def _up(run_dir: Path, run_id: str, endpoint: str, duration: float,
     return subprocess.Popen(
         [sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE), "--out", str(run_dir),
          "--run-id", run_id, "--duration", str(duration), "--connect", endpoint, "--no-progress",
-         "--clock", "realtime", "--plant", "ros2", "--set", KANAYAMA, *extra],
+         "--clock", "realtime", "--plant", "ros2",
+         *(a for kv in ROBOT_SETTINGS for a in ("--set", kv)), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
@@ -198,7 +200,7 @@ def _finish(up: subprocess.Popen, fleet: Fleet, run_id: str, timeout: float):
 @pytest.mark.timeout(900)
 def test_ros2_plant_closes_the_loop_and_converges(tmp_path, router):  # noqa: F811
     """60 s of real time: the swarm converges (E_final < 0.5) on fake ROS 2 robots."""
-    topo = load_topology(TRIANGLE, [KANAYAMA])
+    topo = load_topology(TRIANGLE, list(ROBOT_SETTINGS))
     run_id = f"t-ros2plant-{os.getpid()}"
     fleet = Fleet(topo, router)
     up = _up(tmp_path / "up", run_id, router, 60.0)
@@ -213,7 +215,11 @@ def test_ros2_plant_closes_the_loop_and_converges(tmp_path, router):  # noqa: F8
     assert s["complete"] is True
     assert ros2["cmd_vel_sent"] == len(topo.robot_ids) * topo.ticks  # one per robot per tick
     assert ros2["odom_bad"] == 0 and ros2["stale"] == []
-    assert s["E_final"] < 0.5
+    # real time on a shared 2-core machine: a starved swarm misses most deadlines and may not
+    # converge — the message says how busy the run was
+    assert s["E_final"] < 0.5, (
+        f"E_final {s['E_final']:.3f} with {100 * s['realtime']['deadline_miss_rate']:.0f} % "
+        f"deadline misses, load average {os.getloadavg()[0]:.0f}")
 
 
 @pytest.mark.processes
@@ -223,7 +229,7 @@ def test_ros2_plant_watchdog_when_a_robot_dies(tmp_path, router):  # noqa: F811
     """A fake robot killed mid-run: its cmd_vel becomes (0, 0) and the summary says so. The
     mirror runs beside the ROS 2 plant, leaving odom and cmd_vel to the robots and the plant."""
     duration, kill_k = 6.0, 250
-    topo = load_topology(TRIANGLE, [KANAYAMA, f"sim.duration={duration}"])
+    topo = load_topology(TRIANGLE, [*ROBOT_SETTINGS, f"sim.duration={duration}"])
     run_id = f"t-ros2wd-{os.getpid()}"
     store = m.typestore()
     session = open_session(ZenohOptions(connect=(router,)))
