@@ -111,6 +111,26 @@ def test_watchdog_zeroes_and_records():
         session.close()
 
 
+def test_yaw_across_a_gap_follows_the_robots_own_turn_rate():
+    """Half a second without odometry while the robot turns at 10 rad/s (5 rad > π): θ
+    continues from the odometry's ω, it does not jump back by 2π."""
+    topo = load_topology(TRIANGLE)
+    session = open_session(ZenohOptions(mode="peer"))
+    try:
+        plant = Ros2Plant(topo, session, anchor_start=False)
+        store = m.typestore()
+        for stamp_ns, th in ((10**9, 0.0), (10**9 + 5 * 10**8, 5.0)):
+            data = m.cdr(store, m.odometry(store, stamp_ns, "odom", "base", 0.0, 0.0, th,
+                                           0.0, 10.0))
+            sample = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda d=data: d))
+            plant._on_pose("R0")(sample)  # R0 starts at θ = 1: the first yaw stays 0
+        plant.disturb(0)
+        assert plant.poses["R0"][2] == pytest.approx(5.0)
+        plant.close()
+    finally:
+        session.close()
+
+
 def test_pose_from_motion_capture_with_a_frame_offset():
     """--pose-type PoseStamped on a topic of one's own; --anchor start."""
     topo = load_topology(TRIANGLE)

@@ -11,8 +11,9 @@ as ROS 2 node ``/swarmrt_plant``).
 
 * **Pose source** — ``/<id>/odom`` (``nav_msgs/Odometry``), or any topic template with
   ``--pose-topic`` (``{id}`` is the robot id) and ``--pose-type PoseStamped`` (a motion-capture
-  system). Yaw is unwrapped (continuous, as the controllers expect). A per-robot frame offset
-  (x, y, θ) maps the robot's odometry frame into the world: ``world = offset ⊕ odom``;
+  system). Yaw is unwrapped (continuous, as the controllers expect), around the yaw that the
+  odometry's own angular velocity predicts over the time between two stamps. A per-robot frame
+  offset (x, y, θ) maps the robot's odometry frame into the world: ``world = offset ⊕ odom``;
   ``--anchor start`` chooses each offset so that the robot's first odometry is its scenario pose.
 * **Watchdog** — a robot whose latest odometry is older than ``watchdog_s`` (default 0.5 s) is
   sent (0, 0) on ``cmd_vel`` until its odometry comes back; the controller keeps running on the
@@ -102,6 +103,7 @@ class Ros2Plant:
         self.anchor_start = anchor_start
         self._lock = threading.Lock()
         self._latest: dict[str, tuple[Pose, float]] = {}  # rid → (world pose, arrival)
+        self._stamps: dict[str, float] = {}  # rid → header stamp of its latest odometry [s]
         self._tripped: set[str] = set()
         self._k = 0
         self.counters: dict[str, Any] = {
@@ -129,7 +131,10 @@ class Ros2Plant:
                 q = p.orientation
                 raw = (float(p.position.x), float(p.position.y),
                        rmsg.quaternion_yaw(q.x, q.y, q.z, q.w))
-                if not all(math.isfinite(c) for c in raw):
+                stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+                omega = (float(msg.twist.twist.angular.z) if self.pose_type == rmsg.ODOMETRY
+                         else 0.0)
+                if not all(math.isfinite(c) for c in (*raw, omega)):
                     raise ValueError("non-finite pose")
             except Exception:  # malformed CDR of any kind: counted, never fatal
                 with self._lock:
@@ -142,7 +147,14 @@ class Ros2Plant:
                         else (0.0, 0.0, 0.0)
                 x, y, th = compose(self.offsets[rid], raw)
                 prev = self._latest.get(rid, (self._start[rid], 0.0))[0]
-                self._latest[rid] = ((x, y, unwrap(prev[2], th)), now)
+                # the yaw expected from the previous one and the robot's own ω over the time
+                # between the two stamps: a gap (a busy machine, lost samples) in which the robot
+                # turned by more than π does not flip θ by 2π
+                prev_stamp = self._stamps.get(rid)
+                gap = stamp - prev_stamp if prev_stamp is not None else 0.0
+                expect = prev[2] + (omega * gap if 0.0 < gap < 10.0 else 0.0)
+                self._stamps[rid] = stamp
+                self._latest[rid] = ((x, y, unwrap(expect, th)), now)
                 self.counters["odom_received"] += 1
         return on_pose
 
