@@ -91,21 +91,37 @@ def test_watchdog_zeroes_and_records():
             plant.set_command(rid, 1.0, 0.25)
         plant.advance()
         assert all(p.sent == [(1.0, 0.25)] for p in pubs.values())
-        now[0] += 0.6  # only R3 keeps sending
-        odom("R3", 0.0, 0.0, 3.0)
-        plant.disturb(2)
-        plant.advance()
-        assert [pubs[r].sent[-1] for r in topo.robot_ids] == [(0.0, 0.0)] * 3 + [(1.0, 0.25)]
+        for k in range(2, 7):  # ticks 0.12 s apart; only R3 keeps sending
+            now[0] += 0.12
+            odom("R3", 0.0, 0.0, 3.0)
+            plant.disturb(k)
+            plant.advance()
+        # odometry 0.60 s old at tick 6 (0.48 s at tick 5): R0–R2 were sent (0, 0) once
+        assert [p.sent[-2:] for p in pubs.values()] == [[(1.0, 0.25), (0.0, 0.0)]] * 3 + [
+            [(1.0, 0.25)] * 2]
         for rid in ("R0", "R1", "R2"):
             odom(rid, 0.0, 0.0, 3.0)
-        plant.disturb(3)
+        plant.disturb(7)
         plant.advance()
         assert all(p.sent[-1] == (1.0, 0.25) for p in pubs.values())
+        # the plant itself held up for 0.7 s: nobody is judged for the next 0.5 s …
+        now[0] += 0.7
+        plant.disturb(8)
+        plant.advance()
+        assert all(p.sent[-1] == (1.0, 0.25) for p in pubs.values())
+        for k in (9, 10, 11, 12, 13):  # … then robots whose odometry is still old are
+            now[0] += 0.12
+            odom("R3", 0.0, 0.0, 3.0)
+            plant.disturb(k)
+            plant.advance()
+        assert [p.sent[-1] for p in pubs.values()] == [(0.0, 0.0)] * 3 + [(1.0, 0.25)]
         st = plant.extra_stats()["ros2"]
-        assert st["odom_bad"] == 1 and st["cmd_vel_zeroed"] == 3 and st["stale"] == []
+        assert st["odom_bad"] == 1 and st["cmd_vel_zeroed"] == 3 + 3 and st["plant_stalls"] == 1
+        assert st["stale"] == ["R0", "R1", "R2"]
         trips = [(w["robot"], w["what"], w["t"]) for w in st["watchdog"]]
-        assert trips == [(r, "odom_timeout", 0.02) for r in ("R0", "R1", "R2")] + [
-            (r, "odom_back", 0.03) for r in ("R0", "R1", "R2")]
+        assert trips == [*((r, "odom_timeout", 0.06) for r in ("R0", "R1", "R2")),
+                         *((r, "odom_back", 0.07) for r in ("R0", "R1", "R2")),
+                         *((r, "odom_timeout", 0.13) for r in ("R0", "R1", "R2"))]
         plant.close()
     finally:
         session.close()

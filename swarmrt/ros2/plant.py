@@ -17,8 +17,11 @@ as ROS 2 node ``/swarmrt_plant``).
   ``--anchor start`` chooses each offset so that the robot's first odometry is its scenario pose.
 * **Watchdog** — a robot whose latest odometry is older than ``watchdog_s`` (default 0.5 s) is
   sent (0, 0) on ``cmd_vel`` until its odometry comes back; the controller keeps running on the
-  last pose. Each trip and recovery (sim time, robot, odometry age) is kept in
-  ``processes.plant.ros2`` of ``summary.json``, with the count of zeroed commands.
+  last pose. When the plant process itself was held up (two ticks more than half the watchdog
+  apart: a busy machine; counted in ``plant_stalls``) the odometry that came meanwhile is still
+  on its way in, and robots are judged again only after the watchdog's time. Each trip and
+  recovery (sim time, robot, odometry age) is kept in ``processes.plant.ros2`` of
+  ``summary.json``, with the count of zeroed commands.
 * Real time only (a robot cannot be stepped in lockstep); no ``impulse`` / ``lateral`` faults
   (nobody can push a real robot from here); not with ``--secure`` yet (the access control has
   no rule for the plant's ROS keys).
@@ -105,9 +108,12 @@ class Ros2Plant:
         self._latest: dict[str, tuple[Pose, float]] = {}  # rid → (world pose, arrival)
         self._stamps: dict[str, float] = {}  # rid → header stamp of its latest odometry [s]
         self._tripped: set[str] = set()
+        self._last_advance: float | None = None
+        self._grace_until = -math.inf
         self._k = 0
         self.counters: dict[str, Any] = {
             "odom_received": 0, "odom_bad": 0, "cmd_vel_sent": 0, "cmd_vel_zeroed": 0,
+            "plant_stalls": 0,
             "watchdog_s": watchdog_s, "watchdog": [],
         }
         for rid in self.ids:
@@ -179,11 +185,18 @@ class Ros2Plant:
         now = self._clock()
         stamp = time.time_ns()
         t = self._k * self.dt
+        if self._last_advance is not None and now - self._last_advance > self.watchdog_s / 2:
+            # this process itself was held up (a busy machine): the odometry that came meanwhile
+            # is still queued on its way in; it gets the watchdog's time before a robot is judged
+            self._grace_until = now + self.watchdog_s
+            self.counters["plant_stalls"] += 1
+        self._last_advance = now
+        judging = now >= self._grace_until
         for rid in self.ids:
             with self._lock:
                 arrived = self._latest.get(rid, (None, -math.inf))[1]
             age = now - arrived
-            if age > self.watchdog_s:
+            if age > self.watchdog_s and (judging or rid in self._tripped):
                 if rid not in self._tripped:
                     self._tripped.add(rid)
                     self.counters["watchdog"].append(
@@ -194,7 +207,7 @@ class Ros2Plant:
                 v, w = 0.0, 0.0
                 self.counters["cmd_vel_zeroed"] += 1
             else:
-                if rid in self._tripped:
+                if rid in self._tripped:  # (odometry is fresh again)
                     self._tripped.discard(rid)
                     self.counters["watchdog"].append({"t": t, "robot": rid,
                                                       "what": "odom_back", "odom_age_s": age})
