@@ -458,7 +458,11 @@ def test_closed_swarm_confines_the_mirror(tmp_path, certs, sim_csv):  # noqa: F8
             for key in [*mirrored_keys, "0/R1/odom/x/y", "0/R1/secret/x/y"]:
                 ros_b.listen(key)  # exact keys, as a ROS 2 subscription declares them
                 mon.listen(key)
-            time.sleep(0.5)
+            deadline = time.monotonic() + 30  # the subscription reaches the mirror: samples
+            while (not any(ros_b.heard_on(k) for k in mirrored_keys) and run.thread.is_alive()
+                   and time.monotonic() < deadline):
+                time.sleep(0.05)
+            assert run.thread.is_alive(), "the run ended before the ROS side heard anything"
             graph = [str(r.ok.key_expr) for r in
                      ros_b.session.liveliness().get("@ros2_lv/0/**", timeout=3.0) if r.ok]
             ros_a.inject(keys.estimate(run.run_id, "R0"), "R0")  # a swarmrt key: denied
