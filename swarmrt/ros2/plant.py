@@ -11,13 +11,17 @@ as ROS 2 node ``/swarmrt_plant``).
 
 * **Pose source** — ``/<id>/odom`` (``nav_msgs/Odometry``), or any topic template with
   ``--pose-topic`` (``{id}`` is the robot id) and ``--pose-type PoseStamped`` (a motion-capture
-  system). Yaw is unwrapped (continuous, as the controllers expect). A per-robot frame offset
-  (x, y, θ) maps the robot's odometry frame into the world: ``world = offset ⊕ odom``;
+  system). Yaw is unwrapped (continuous, as the controllers expect), around the yaw that the
+  odometry's own angular velocity predicts over the time between two stamps. A per-robot frame
+  offset (x, y, θ) maps the robot's odometry frame into the world: ``world = offset ⊕ odom``;
   ``--anchor start`` chooses each offset so that the robot's first odometry is its scenario pose.
 * **Watchdog** — a robot whose latest odometry is older than ``watchdog_s`` (default 0.5 s) is
   sent (0, 0) on ``cmd_vel`` until its odometry comes back; the controller keeps running on the
-  last pose. Each trip and recovery (sim time, robot, odometry age) is kept in
-  ``processes.plant.ros2`` of ``summary.json``, with the count of zeroed commands.
+  last pose. When the plant process itself was held up (two ticks more than half the watchdog
+  apart: a busy machine; counted in ``plant_stalls``) the odometry that came meanwhile is still
+  on its way in, and robots are judged again only after the watchdog's time. Each trip and
+  recovery (sim time, robot, odometry age) is kept in ``processes.plant.ros2`` of
+  ``summary.json``, with the count of zeroed commands.
 * Real time only (a robot cannot be stepped in lockstep); no ``impulse`` / ``lateral`` faults
   (nobody can push a real robot from here); not with ``--secure`` yet (the access control has
   no rule for the plant's ROS keys).
@@ -102,10 +106,14 @@ class Ros2Plant:
         self.anchor_start = anchor_start
         self._lock = threading.Lock()
         self._latest: dict[str, tuple[Pose, float]] = {}  # rid → (world pose, arrival)
+        self._stamps: dict[str, float] = {}  # rid → header stamp of its latest odometry [s]
         self._tripped: set[str] = set()
+        self._last_advance: float | None = None
+        self._grace_until = -math.inf
         self._k = 0
         self.counters: dict[str, Any] = {
             "odom_received": 0, "odom_bad": 0, "cmd_vel_sent": 0, "cmd_vel_zeroed": 0,
+            "plant_stalls": 0,
             "watchdog_s": watchdog_s, "watchdog": [],
         }
         for rid in self.ids:
@@ -129,7 +137,10 @@ class Ros2Plant:
                 q = p.orientation
                 raw = (float(p.position.x), float(p.position.y),
                        rmsg.quaternion_yaw(q.x, q.y, q.z, q.w))
-                if not all(math.isfinite(c) for c in raw):
+                stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+                omega = (float(msg.twist.twist.angular.z) if self.pose_type == rmsg.ODOMETRY
+                         else 0.0)
+                if not all(math.isfinite(c) for c in (*raw, omega)):
                     raise ValueError("non-finite pose")
             except Exception:  # malformed CDR of any kind: counted, never fatal
                 with self._lock:
@@ -142,7 +153,14 @@ class Ros2Plant:
                         else (0.0, 0.0, 0.0)
                 x, y, th = compose(self.offsets[rid], raw)
                 prev = self._latest.get(rid, (self._start[rid], 0.0))[0]
-                self._latest[rid] = ((x, y, unwrap(prev[2], th)), now)
+                # the yaw expected from the previous one and the robot's own ω over the time
+                # between the two stamps: a gap (a busy machine, lost samples) in which the robot
+                # turned by more than π does not flip θ by 2π
+                prev_stamp = self._stamps.get(rid)
+                gap = stamp - prev_stamp if prev_stamp is not None else 0.0
+                expect = prev[2] + (omega * gap if 0.0 < gap < 10.0 else 0.0)
+                self._stamps[rid] = stamp
+                self._latest[rid] = ((x, y, unwrap(expect, th)), now)
                 self.counters["odom_received"] += 1
         return on_pose
 
@@ -167,11 +185,18 @@ class Ros2Plant:
         now = self._clock()
         stamp = time.time_ns()
         t = self._k * self.dt
+        if self._last_advance is not None and now - self._last_advance > self.watchdog_s / 2:
+            # this process itself was held up (a busy machine): the odometry that came meanwhile
+            # is still queued on its way in; it gets the watchdog's time before a robot is judged
+            self._grace_until = now + self.watchdog_s
+            self.counters["plant_stalls"] += 1
+        self._last_advance = now
+        judging = now >= self._grace_until
         for rid in self.ids:
             with self._lock:
                 arrived = self._latest.get(rid, (None, -math.inf))[1]
             age = now - arrived
-            if age > self.watchdog_s:
+            if age > self.watchdog_s and (judging or rid in self._tripped):
                 if rid not in self._tripped:
                     self._tripped.add(rid)
                     self.counters["watchdog"].append(
@@ -182,7 +207,7 @@ class Ros2Plant:
                 v, w = 0.0, 0.0
                 self.counters["cmd_vel_zeroed"] += 1
             else:
-                if rid in self._tripped:
+                if rid in self._tripped:  # (odometry is fresh again)
                     self._tripped.discard(rid)
                     self.counters["watchdog"].append({"t": t, "robot": rid,
                                                       "what": "odom_back", "odom_age_s": age})
