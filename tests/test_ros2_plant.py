@@ -28,7 +28,8 @@ from tests.test_hostile import router  # noqa: F401  (the fixture: a router of t
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
-KANAYAMA = "follower.controller=kanayama"  # the non-singular law: no start-up speed bursts
+# the non-singular follower law: no start-up speed bursts (the PD law's reach thousands of m/s)
+ROBOT_SETTINGS = ("follower.controller=kanayama",)
 
 
 # -- pieces (no processes) -------------------------------------------------------------------------
@@ -90,21 +91,57 @@ def test_watchdog_zeroes_and_records():
             plant.set_command(rid, 1.0, 0.25)
         plant.advance()
         assert all(p.sent == [(1.0, 0.25)] for p in pubs.values())
-        now[0] += 0.6  # only R3 keeps sending
-        odom("R3", 0.0, 0.0, 3.0)
-        plant.disturb(2)
-        plant.advance()
-        assert [pubs[r].sent[-1] for r in topo.robot_ids] == [(0.0, 0.0)] * 3 + [(1.0, 0.25)]
+        for k in range(2, 7):  # ticks 0.12 s apart; only R3 keeps sending
+            now[0] += 0.12
+            odom("R3", 0.0, 0.0, 3.0)
+            plant.disturb(k)
+            plant.advance()
+        # odometry 0.60 s old at tick 6 (0.48 s at tick 5): R0–R2 were sent (0, 0) once
+        assert [p.sent[-2:] for p in pubs.values()] == [[(1.0, 0.25), (0.0, 0.0)]] * 3 + [
+            [(1.0, 0.25)] * 2]
         for rid in ("R0", "R1", "R2"):
             odom(rid, 0.0, 0.0, 3.0)
-        plant.disturb(3)
+        plant.disturb(7)
         plant.advance()
         assert all(p.sent[-1] == (1.0, 0.25) for p in pubs.values())
+        # the plant itself held up for 0.7 s: nobody is judged for the next 0.5 s …
+        now[0] += 0.7
+        plant.disturb(8)
+        plant.advance()
+        assert all(p.sent[-1] == (1.0, 0.25) for p in pubs.values())
+        for k in (9, 10, 11, 12, 13):  # … then robots whose odometry is still old are
+            now[0] += 0.12
+            odom("R3", 0.0, 0.0, 3.0)
+            plant.disturb(k)
+            plant.advance()
+        assert [p.sent[-1] for p in pubs.values()] == [(0.0, 0.0)] * 3 + [(1.0, 0.25)]
         st = plant.extra_stats()["ros2"]
-        assert st["odom_bad"] == 1 and st["cmd_vel_zeroed"] == 3 and st["stale"] == []
+        assert st["odom_bad"] == 1 and st["cmd_vel_zeroed"] == 3 + 3 and st["plant_stalls"] == 1
+        assert st["stale"] == ["R0", "R1", "R2"]
         trips = [(w["robot"], w["what"], w["t"]) for w in st["watchdog"]]
-        assert trips == [(r, "odom_timeout", 0.02) for r in ("R0", "R1", "R2")] + [
-            (r, "odom_back", 0.03) for r in ("R0", "R1", "R2")]
+        assert trips == [*((r, "odom_timeout", 0.06) for r in ("R0", "R1", "R2")),
+                         *((r, "odom_back", 0.07) for r in ("R0", "R1", "R2")),
+                         *((r, "odom_timeout", 0.13) for r in ("R0", "R1", "R2"))]
+        plant.close()
+    finally:
+        session.close()
+
+
+def test_yaw_across_a_gap_follows_the_robots_own_turn_rate():
+    """Half a second without odometry while the robot turns at 10 rad/s (5 rad > π): θ
+    continues from the odometry's ω, it does not jump back by 2π."""
+    topo = load_topology(TRIANGLE)
+    session = open_session(ZenohOptions(mode="peer"))
+    try:
+        plant = Ros2Plant(topo, session, anchor_start=False)
+        store = m.typestore()
+        for stamp_ns, th in ((10**9, 0.0), (10**9 + 5 * 10**8, 5.0)):
+            data = m.cdr(store, m.odometry(store, stamp_ns, "odom", "base", 0.0, 0.0, th,
+                                           0.0, 10.0))
+            sample = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda d=data: d))
+            plant._on_pose("R0")(sample)  # R0 starts at θ = 1: the first yaw stays 0
+        plant.disturb(0)
+        assert plant.poses["R0"][2] == pytest.approx(5.0)
         plant.close()
     finally:
         session.close()
@@ -174,7 +211,8 @@ def _up(run_dir: Path, run_id: str, endpoint: str, duration: float,
     return subprocess.Popen(
         [sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE), "--out", str(run_dir),
          "--run-id", run_id, "--duration", str(duration), "--connect", endpoint, "--no-progress",
-         "--clock", "realtime", "--plant", "ros2", "--set", KANAYAMA, *extra],
+         "--clock", "realtime", "--plant", "ros2",
+         *(a for kv in ROBOT_SETTINGS for a in ("--set", kv)), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
@@ -198,7 +236,7 @@ def _finish(up: subprocess.Popen, fleet: Fleet, run_id: str, timeout: float):
 @pytest.mark.timeout(900)
 def test_ros2_plant_closes_the_loop_and_converges(tmp_path, router):  # noqa: F811
     """60 s of real time: the swarm converges (E_final < 0.5) on fake ROS 2 robots."""
-    topo = load_topology(TRIANGLE, [KANAYAMA])
+    topo = load_topology(TRIANGLE, list(ROBOT_SETTINGS))
     run_id = f"t-ros2plant-{os.getpid()}"
     fleet = Fleet(topo, router)
     up = _up(tmp_path / "up", run_id, router, 60.0)
@@ -213,7 +251,11 @@ def test_ros2_plant_closes_the_loop_and_converges(tmp_path, router):  # noqa: F8
     assert s["complete"] is True
     assert ros2["cmd_vel_sent"] == len(topo.robot_ids) * topo.ticks  # one per robot per tick
     assert ros2["odom_bad"] == 0 and ros2["stale"] == []
-    assert s["E_final"] < 0.5
+    # real time on a shared 2-core machine: a starved swarm misses most deadlines and may not
+    # converge — the message says how busy the run was
+    assert s["E_final"] < 0.5, (
+        f"E_final {s['E_final']:.3f} with {100 * s['realtime']['deadline_miss_rate']:.0f} % "
+        f"deadline misses, load average {os.getloadavg()[0]:.0f}")
 
 
 @pytest.mark.processes
@@ -223,7 +265,7 @@ def test_ros2_plant_watchdog_when_a_robot_dies(tmp_path, router):  # noqa: F811
     """A fake robot killed mid-run: its cmd_vel becomes (0, 0) and the summary says so. The
     mirror runs beside the ROS 2 plant, leaving odom and cmd_vel to the robots and the plant."""
     duration, kill_k = 6.0, 250
-    topo = load_topology(TRIANGLE, [KANAYAMA, f"sim.duration={duration}"])
+    topo = load_topology(TRIANGLE, [*ROBOT_SETTINGS, f"sim.duration={duration}"])
     run_id = f"t-ros2wd-{os.getpid()}"
     store = m.typestore()
     session = open_session(ZenohOptions(connect=(router,)))
@@ -295,4 +337,8 @@ def test_ros2_plant_watchdog_when_a_robot_dies(tmp_path, router):  # noqa: F811
                      and kind == "MP"}
     assert mirror_topics == {"%tf", "%clock", "%R1%leader_estimate", "%R2%leader_estimate",
                              "%R3%leader_estimate"}
-    assert tf[0] == topo.ticks + 1  # /tf of the odometry poses, every tick
+    mirror_log = (tmp_path / "up" / "logs" / "ros2-mirror.log").read_text().strip()
+    print(f"/tf samples heard: {tf[0]} of {topo.ticks + 1}; {mirror_log.splitlines()[-1]}")
+    assert "0 incomplete /tf" in mirror_log  # the mirror had every pose of every tick …
+    assert 0 < tf[0] <= topo.ticks + 1  # … (what reached this test: Zenoh drops for a busy
+    # subscriber; test_ros2_mirror counts every sample exactly in lockstep)
