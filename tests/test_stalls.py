@@ -142,15 +142,26 @@ def test_a_frozen_process_is_waited_for(tmp_path, sim_csv, role):
     assert wait_gone(pids, 5.0) == []
 
 
-def test_a_stall_beyond_the_stall_timeout_ends_the_run_loudly(tmp_path):
-    out = tmp_path / "up"
-    up = _start_up(out, f"t-stalltimeout-{os.getpid()}",
-                   ["--duration", "600", "--stall-timeout", "5"])
+@contextlib.contextmanager
+def _running(tmp: Path, name: str, args: list[str], victim: str, rows: int):
+    """``swarmrt up`` with ``args``, once it has recorded ``rows`` rows: (up, the victim's
+    process, the run folder); every process ended and checked gone afterwards."""
+    out = tmp / "up"
+    up = _start_up(out, f"t-{name}-{os.getpid()}", args)
     pids: list[int] = []
     try:
-        victim = _find(up, "R2")
-        _wait_rows(out / "timeseries.csv", 200, up)
+        proc = _find(up, victim)
+        _wait_rows(out / "timeseries.csv", rows, up)
         pids = [p.pid for p in descendants(up.pid)]
+        yield up, proc, out
+    finally:
+        _end(up, pids)
+    assert wait_gone(pids, 5.0) == []
+
+
+def test_a_stall_beyond_the_stall_timeout_ends_the_run_loudly(tmp_path):
+    args = ["--duration", "600", "--stall-timeout", "5"]
+    with _running(tmp_path, "stalltimeout", args, "R2", 200) as (up, victim, out):
         victim.send_signal(signal.SIGSTOP)
         t0 = time.monotonic()
         try:
@@ -165,19 +176,10 @@ def test_a_stall_beyond_the_stall_timeout_ends_the_run_loudly(tmp_path):
         summary = json.loads((out / "summary.json").read_text())
         assert summary["complete"] is False
         assert "R2" in summary.get("error", ""), summary.get("error")
-    finally:
-        _end(up, pids)
-    assert wait_gone(pids, 5.0) == []
 
 
 def test_an_unplanned_death_is_degraded(tmp_path):
-    out = tmp_path / "up"
-    up = _start_up(out, f"t-degraded-{os.getpid()}", ["--duration", "8"])
-    pids: list[int] = []
-    try:
-        victim = _find(up, "R2")
-        _wait_rows(out / "timeseries.csv", 300, up)
-        pids = [p.pid for p in descendants(up.pid)]
+    with _running(tmp_path, "degraded", ["--duration", "8"], "R2", 300) as (up, victim, out):
         victim.send_signal(signal.SIGKILL)
         stdout, err = up.communicate(timeout=120)
         assert up.returncode == 3, err  # EXIT_DEGRADED
@@ -188,9 +190,6 @@ def test_an_unplanned_death_is_degraded(tmp_path):
         assert 300 <= lost["tick"] <= 800 and lost["missed_ticks"] == 801 - lost["tick"]
         assert "degraded" in stdout and "R2" in stdout
         assert "robot R2" in err and "SIGKILL" in err  # said when it happens, too
-    finally:
-        _end(up, pids)
-    assert wait_gone(pids, 5.0) == []
 
 
 def test_a_planned_crash_with_restart_is_not_degraded(tmp_path):
