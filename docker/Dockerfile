@@ -12,6 +12,7 @@
 ARG BASE=python:3.11-slim
 
 FROM ${BASE} AS build
+LABEL org.swarmrt.stage=build
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 WORKDIR /src
 COPY pyproject.toml README.md ./

@@ -15,8 +15,9 @@
 # the base image's Python and libc, `pip download --only-binary`) and swarmrt's own wheel are
 # made on the host, with the host's pip and package index, into the build context.
 #
-# --if-stale: do nothing when TAG already holds these sources on this base (the image's label
-# org.swarmrt.source, a hash of everything the image is built from).
+# --if-stale: do nothing when TAG already holds these sources, dependencies and base (the
+# image's label org.swarmrt.source: a hash of the build context's files, the base image's id
+# and the names — project, version, tags — of the dependencies' wheels pip chose just now).
 #
 # Cache (outside the repository): the debootstrap root file system as a tarball in
 # $SWARMRT_DOCKER_CACHE (default /var/cache/swarmrt-docker), named by a key of suite, mirror,
@@ -49,7 +50,7 @@ while [ $# -gt 0 ]; do
     --suite) SUITE="${2:?--suite needs a Debian suite}"; shift 2 ;;
     --mirror) MIRROR="${2:?--mirror needs a URL}"; shift 2 ;;
     --python) PYTHON="${2:?--python needs an interpreter}"; shift 2 ;;
-    -h|--help) sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) awk 'NR > 1 && /^#/ {sub(/^# ?/, ""); print; next} NR > 1 {exit}' "$0"; exit 0 ;;
     *) die "unknown argument $1 (--help lists them)" ;;
   esac
 done
@@ -153,14 +154,7 @@ trap 'rm -rf "$CTX" "$CTX.log"' EXIT
 (cd "$ROOT" && tar -c --exclude=__pycache__ --exclude='*.pyc' \
    pyproject.toml README.md swarmrt agents topologies docker/Dockerfile docker/requirements.txt) \
   | tar -C "$CTX" -x
-BASE_ID=$(docker image inspect -f '{{.Id}}' "$BASE")
-SOURCE=$( (cd "$CTX" && find . -type f -print0 | sort -z | xargs -0 sha256sum; echo "$BASE_ID") \
-          | sha256sum | cut -c1-16)
-if [ "$IF_STALE" = 1 ] && image_exists "$TAG" \
-   && [ "$(docker image inspect -f '{{ index .Config.Labels "org.swarmrt.source" }}' "$TAG")" = "$SOURCE" ]; then
-  say "$TAG is up to date (sources $SOURCE, base $BASE: $BASE_HOW)"
-  exit 0
-fi
+FILES=$(cd "$CTX" && find . -type f -print0 | sort -z | xargs -0 sha256sum)
 
 # --- wheels for the base image's Python and libc, made on the host ---
 PYINFO=$(docker run --rm --network none --entrypoint python3 "$BASE" -c \
@@ -179,6 +173,15 @@ PLATFORMS+=(--platform "manylinux2014_$ARCH" --platform "manylinux2010_$ARCH" --
   --python-version "$PYVER" --implementation cp --abi "cp${PYVER/./}" "${PLATFORMS[@]}" \
   -r "$CTX/docker/requirements.txt" > "$CTX.log" 2>&1 \
   || { tail -20 "$CTX.log" >&2; die "pip download of docker/requirements.txt failed (above)"; }
+# what the image is made of: the sources, the base image, the dependencies' wheels (by name:
+# project, version, tags)
+SOURCE=$( { echo "$FILES"; docker image inspect -f '{{.Id}}' "$BASE"; ls "$WH" | sort; } \
+          | sha256sum | cut -c1-16)
+if [ "$IF_STALE" = 1 ] && image_exists "$TAG" \
+   && [ "$(docker image inspect -f '{{ index .Config.Labels "org.swarmrt.source" }}' "$TAG")" = "$SOURCE" ]; then
+  say "$TAG is up to date (sources, dependencies and base: $SOURCE; base $BASE: $BASE_HOW)"
+  exit 0
+fi
 "$PYTHON" -m pip wheel -q --disable-pip-version-check --no-deps -w "$WH" "$CTX" > "$CTX.log" 2>&1 \
   || { tail -20 "$CTX.log" >&2; die "pip wheel of swarmrt failed (above)"; }
 rm -rf "$CTX/build" "$CTX"/*.egg-info
@@ -191,7 +194,8 @@ if ! docker build -f "$CTX/docker/Dockerfile" --build-arg "BASE=$BASE" \
   tail -30 "$CTX.log" >&2
   die "docker build failed (the end of its output above)"
 fi
-# the images this tag held before (now untagged) go
+# the images this tag held before (now untagged) and the build stage's go
 docker image prune -f --filter "label=org.swarmrt.source" >/dev/null || true
+docker image prune -f --filter "label=org.swarmrt.stage=build" >/dev/null || true
 SIZE=$(docker image inspect -f '{{.Size}}' "$TAG")
 say "built $TAG in $(( $(date +%s) - T0 )) s: $(( SIZE / 1000000 )) MB; base: $BASE_HOW"
