@@ -23,7 +23,7 @@ checks that `docker ps -a`, `docker network ls` and `docker volume ls` show noth
   timeseries.csv byte-identical to the in-process simulator's (`swarmrt sim`) for the same
   duration;
 * compose.two-hosts.yaml (two routers linked, a robot per container): the same bytes;
-* compose.yaml + compose.lossy.yaml, real time: R3 alone on its network over UDP, 30 % of its
+* compose.yaml + compose.lossy.yaml, real time (12 s): R3 alone on its network over UDP, 30 % of its
   input dropped by nftables inside its container's network namespace (`nsenter` from the host,
   the rule of tests/netlab.py): the drop fraction of link R2->R3 — 1 − estimates that reached
   R3 / estimates R2 published, from the final counters — is 0.30 ± 0.05, as in
@@ -67,7 +67,7 @@ TRIANGLE = ROOT / "topologies" / "triangle.toml"
 IMAGE = "swarmrt:0.1.0"
 ROUTER_LISTEN = "tcp/0.0.0.0:7447"  # inside the project's networks only; see docker/compose.yaml
 LOCKSTEP_S = 10.0  # simulated seconds of the lockstep runs (both sides alike)
-LOSSY_S = 8.0  # real-time seconds of the lossy run
+LOSSY_S = 12.0  # real-time seconds of the lossy run (more messages: a steadier fraction)
 LOSS_PERCENT = 30
 LOSS_TOL = 0.05
 BUILD_TIMEOUT_S = 1200  # a cold build: debootstrap (2–5 min here), wheels, docker build
