@@ -437,9 +437,42 @@ def _num(v: Any) -> float | None:
     return float(v) if isinstance(v, int | float) else None
 
 
+#: flat metric names (see :func:`flat_metrics`) → axis label with units; ``{}`` = the robot
+METRIC_LABELS = {
+    "E_final": "E at the end of the run [m, rad mixed]",
+    "E_max": "largest E(t) [m, rad mixed]",
+    "convergence_time_s": "convergence time [s]",
+    "rmse_followers_mean": "followers' mean RMSE of position [m]",
+    "rmse_position": "RMSE of position, {} [m]",
+    "final_position_error": "final position error, {} [m]",
+    "faults.drop_fraction": "fraction of estimates dropped",
+    "faults.delivered": "estimates delivered",
+    "faults.latency_mean_s": "mean estimate latency [s]",
+}
+#: the unit of a sweep parameter, by the last part of its key
+PARAM_UNITS = {"ms": "ms", "jitter_ms": "ms", "duration": "s", "dt": "s", "start": "s",
+               "end": "s", "at": "s", "restart_after": "s", "every": "s"}
+
+
+def metric_label(name: str) -> str:
+    """The axis label of a flat metric, with its unit (the name itself when unknown)."""
+    if name in METRIC_LABELS:
+        return METRIC_LABELS[name]
+    head, _, rid = name.rpartition(".")
+    return METRIC_LABELS[head].format(rid) if head in METRIC_LABELS else name
+
+
+def param_label(key: str) -> str:
+    """A sweep parameter's axis label: its key, and its unit when the key says (``ms``, s)."""
+    unit = PARAM_UNITS.get(key.rsplit(".", 1)[-1])
+    return f"{key} [{unit}]" if unit else key
+
+
 def plot_sweep(folder: Path, params: Sequence[Param], runs: Sequence[SweepRun],
                metrics: Sequence[str]) -> list[Path]:
-    """One PNG per (metric, parameter); nothing when the sweep has no parameter."""
+    """One PNG per (metric, parameter) that has data; nothing when the sweep has no parameter.
+    Series of the other parameters' values are drawn with decreasing marker sizes and their
+    own line styles, so that coinciding series stay visible."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -464,7 +497,8 @@ def plot_sweep(folder: Path, params: Sequence[Param], runs: Sequence[SweepRun],
                 groups.setdefault(key, {}).setdefault(x, []).append(
                     math.nan if val is None else val)
             any_data = False
-            for key, by_x in groups.items():
+            styles = ("-", "--", "-.", ":")
+            for i, (key, by_x) in enumerate(groups.items()):
                 xs, ys, lo, hi = [], [], [], []
                 for n in range(len(xs_text)):
                     vals = by_x.get(json.dumps(p.values[n]), [])
@@ -482,12 +516,16 @@ def plot_sweep(folder: Path, params: Sequence[Param], runs: Sequence[SweepRun],
                         hi.append(0.0)
                 label = ", ".join(f"{q.key}={json.loads(k)}"
                                   for q, k in zip(others, key, strict=True))
-                ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=label or None)
+                ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=label or None,
+                            ms=4 + 3 * (len(groups) - 1 - i), mfc="none" if i else None,
+                            ls=styles[i % len(styles)], alpha=0.85)
+            if not any_data:
+                continue  # no run gave this metric: no empty plot
             if not numeric:
                 ax.set_xticks(range(len(xs_text)), xs_text)
-            ax.set_xlabel(p.key)
-            ax.set_ylabel(m)
-            ax.set_title(f"{m} vs {p.key}" + ("" if any_data else " (no data)"))
+            ax.set_xlabel(param_label(p.key))
+            ax.set_ylabel(metric_label(m))
+            ax.set_title(f"{m} vs {p.key}")
             ax.grid(True, alpha=0.3)
             if others:
                 ax.legend(fontsize="small")

@@ -402,3 +402,17 @@ def test_sweep_runs_in_parallel_and_writes_json_csv_plots(tmp_path):
     assert (tmp_path / "plots" / "E_final__fault.delay.ms.png").stat().st_size > 1000
     for r in doc["runs"]:
         assert (Path(r["run_dir"]) / "summary.json").exists()
+
+
+def test_sweep_plots_name_units_and_skip_metrics_without_data(tmp_path):
+    from swarmrt.sweep import metric_label, param_label
+
+    assert metric_label("rmse_position.R1") == "RMSE of position, R1 [m]"
+    assert metric_label("convergence_time_s") == "convergence time [s]"
+    assert param_label("fault.delay.ms") == "fault.delay.ms [ms]"
+    res = run_sweep(TRIANGLE, ["fault.delay.ms=0,100"], sets=["sim.duration=0.5"],
+                    out=tmp_path, jobs=1)
+    names = {p.name for p in res.plots}
+    # 0.5 s never converges: no convergence-time plot saying "(no data)"
+    assert "convergence_time_s__fault.delay.ms.png" not in names
+    assert "E_final__fault.delay.ms.png" in names
