@@ -125,6 +125,7 @@ TIMELINE = "sim_time"
 TICK_TIMELINE = "tick"
 MONITOR_RRD = "monitor.rrd"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+EARLY_MAX = 100_000  # samples kept while the monitor waits for the topology
 CONNECT_CHECK_S = 3.0  # --monitor connect=URL: how long the viewer's port is tried before failing
 
 LinkState = Literal["healthy", "delayed", "dropping", "down"]
@@ -1627,7 +1628,10 @@ def run_monitor(
             if asm is None:
                 with attach:
                     if asm is None:
-                        early.append(sample)
+                        if len(early) < EARLY_MAX:  # bounded: a swarm that never answers
+                            early.append(sample)
+                        else:
+                            counters.late_messages += 1
                         return
             handle(sample)
 
@@ -1722,7 +1726,7 @@ def run_monitor(
                 break
         counters.frames_logged = logger.samples
         counters.frames_incomplete = asm.incomplete
-        counters.late_messages = asm.late
+        counters.late_messages += asm.late
         logger.close()
     finally:
         for s in subs:
