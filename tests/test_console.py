@@ -181,3 +181,18 @@ def test_ctrl_c_during_sim_writes_the_summary_of_what_ran(tmp_path):
     assert s["complete"] is False and 0 < s["recorded_until_s"] < 3000
     assert f"{s['recorded_until_s']:g} of 3000 s (incomplete)" in out, out
     assert "interrupted at t = " in err and "Traceback" not in err, err
+
+
+def test_up_refuses_a_listen_it_cannot_honour(tmp_path):
+    """`up --listen` is honoured on up's own router (tests/test_monitor.py attaches through it);
+    with --connect there is no router of up's to listen, and a closed swarm listens on TLS only."""
+    res = CliRunner().invoke(app, ["up", str(TRIANGLE), "--listen", "tcp/127.0.0.1:7447",
+                                   "--connect", "tcp/127.0.0.1:7448", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "--listen is for the run's own router" in res.output
+    assert not list(tmp_path.iterdir())  # refused before anything ran
+    certs = tmp_path / "certs"
+    made = CliRunner().invoke(app, ["certs", str(certs), "--topology", str(TRIANGLE)])
+    assert made.exit_code == 0, made.output
+    res = CliRunner().invoke(app, ["up", str(TRIANGLE), "--secure", str(certs), "--listen",
+                                   "tcp/127.0.0.1:7447", "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "tls/ endpoints only" in res.output
