@@ -612,7 +612,11 @@ def test_monitor_attaches_to_a_default_up_from_what_it_prints(tmp_path, rerun_en
             assert "301 frames logged (ticks 0…300), 0 dropped, 0 incomplete" in out, out
             # every event of the run: each process up (the supervisor's list) and the run's end
             logged = _event_texts(tmp_path / f"m{mons.index(mon)}.rrd")
-            want = sorted([f"{e['what']} {e['robot']}" for e in summary["events"]]
+            # (a process ending with the run is no loss: the monitor does not log it, and the
+            # supervisor lists it only when it ends before the supervisor does)
+            end = summary["recorded_until_s"]
+            want = sorted([f"{e['what']} {e['robot']}" for e in summary["events"]
+                           if not (e["what"] == "process_lost" and e["t"] >= end - 1e-9)]
                           + ["run_end"])
             assert sorted(x.split(" {")[0] for x in logged) == want, (logged, want)
             assert f", {len(want)} events" in out, out
