@@ -88,8 +88,9 @@ def test_crash_and_restart_of_a_follower(tmp_path):
     hit = (t >= crash_t) & (t < crash_t + 2.0)
     # the crash did disturb the formation
     assert float(np.nanmax(np.abs(e[hit] - e_ref[hit]))) > 0.01
-    pre = float(np.nanmax(e[(t >= crash_t - 5.0) & (t < crash_t)]))
     tail = t >= t[-1] - 5.0
-    assert float(np.nanmax(e[tail])) < pre  # the formation error returns below its pre-crash level
-    assert float(np.nanmax(np.abs(e[tail] - e_ref[tail]))) < 0.01  # …and to the crash-free run's
+    # the formation error returns to the crash-free run's. (Not "below its pre-crash level": with
+    # the printed reading of (43), the default since issue 18, E over 15–20 s is 0.422 and over
+    # 35–40 s 0.427 in the crash-free run itself; with the former reading 0.341 and 0.108.)
+    assert float(np.nanmax(np.abs(e[tail] - e_ref[tail]))) < 0.01
     assert "R2" in s["processes"]
