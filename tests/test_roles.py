@@ -172,3 +172,25 @@ def test_missing_robot_fails_naming_it(tmp_path, roles):
         rc = roles.procs[name].wait(timeout=15)
         assert rc == 0, f"{name} exited with {rc}:\n{roles.log(name)}"
     kill_all([p.pid for p in run_processes(run_id)])
+
+
+def test_roles_on_different_clocks_are_an_error_and_the_summary_names_the_plants(tmp_path, roles):
+    """Plant and robots in real time, the supervisor in lockstep (a typo on one host): the run
+    ends with an error naming the mismatch, and the summary says what the record is (real time)."""
+    run_id = f"t-clocks-{os.getpid()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "mixed"
+    common = [str(TRIANGLE), "--run-id", run_id, "--connect", endpoint,
+              "--set", "sim.duration=2"]
+    roles.start("router", "router", "--listen", endpoint)
+    roles.wait_for("router", "router ready")
+    for rid in ("R0", "R1", "R2", "R3"):
+        roles.start(rid, "agent", *common, "--robot", rid, "--clock", "realtime")
+    roles.start("supervisor", "supervisor", *common, "--run-dir", str(out))
+    roles.start("plant", "plant", *common, "--run-dir", str(out), "--clock", "realtime",
+                "--start-timeout", "60")
+    for name in ("plant", "supervisor"):
+        roles.procs[name].wait(timeout=90)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["clock"] == "realtime"
+    assert "disagree on --clock" in summary["error"] and "plant realtime" in summary["error"]

@@ -104,7 +104,7 @@ class RobotProcess:
         # n = estimates that reached the process, before the tick checks: the transport's count).
         self._wall_lat: dict[str, tuple[Histogram, list[float]]] = {}
         self.ticker: RobotTicker | None = None
-        self.counters: dict[str, Any] = {"pid": os.getpid(), "dropped_bad": 0}
+        self.counters: dict[str, Any] = {"pid": os.getpid(), "dropped_bad": 0, "clock": clock}
 
     def subscriptions(self) -> list[str]:
         """Every key expression this robot subscribes to (liveliness keys included)."""

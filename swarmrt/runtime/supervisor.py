@@ -331,6 +331,13 @@ class SupervisorProcess:
             if gaps and not reason:
                 reason = (f"lockstep: {gaps} estimate message(s) never arrived (lost in "
                           "transit): this record is not the simulator's")
+        # every role must run the same clock: the plant's is the one the record was made with
+        clock = plant.get("clock") or self.clock
+        clocks = {proc: c.get("clock") for proc, c in self.stats.items() if c.get("clock")}
+        odd = sorted(f"{proc} {c}" for proc, c in clocks.items() if c != self.clock)
+        if odd and not reason:
+            reason = (f"the roles disagree on --clock (supervisor {self.clock}; {', '.join(odd)}): "
+                      "start every role with the same --clock")
         if reason:
             extra["error"] = reason
         if self.clock == "realtime":
@@ -341,7 +348,7 @@ class SupervisorProcess:
                 "cmd_latency_ms": plant.get("cmd_latency_ms"),
             }
         summary = build_summary(self.run_dir, self.topology, self.topology_path, mode="up",
-                                clock=self.clock, wall_time_s=wall, complete=complete, extra=extra)
+                                clock=clock, wall_time_s=wall, complete=complete, extra=extra)
         write_json_atomic(self.run_dir / SUMMARY, summary)
 
 
