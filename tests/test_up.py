@@ -20,7 +20,7 @@ from swarmrt.runtime.up import UpOptions, run_up
 from swarmrt.runtime.zconfig import ZenohOptions
 from swarmrt.sim import run_sim
 from swarmrt.topology import load_topology
-from tests.proctools import kill_all, run_processes, wait_gone
+from tests.proctools import descendants, kill_all, run_processes, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
@@ -258,3 +258,28 @@ def test_two_runs_at_once_do_not_mix(tmp_path):
         assert s["processes"]["plant"]["received"] == 4 * ticks
         assert s["processes"]["plant"]["dropped_stale"] == 0
         assert s["processes"]["R3"]["received"] == ticks + ticks + 1
+
+
+@pytest.mark.parametrize("after_s", [0.3, 1.5])
+def test_ctrl_c_during_start_up_ends_at_once_without_a_traceback(tmp_path, after_s):
+    run_id = f"t-startint-{os.getpid()}-{int(after_s * 10)}"
+    up = _start_cli_up(tmp_path, run_id, 600.0)
+    try:
+        time.sleep(after_s)
+        seen = [p.pid for p in descendants(up.pid)]
+        started = (tmp_path / "timeseries.csv").exists()
+        up.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        _, err = up.communicate(timeout=30)
+        took = time.monotonic() - t0
+        assert up.returncode not in (0, None)
+        assert "Traceback" not in err, err
+        assert took < 5.0, f"took {took:.1f} s to stop"
+        if not started:
+            assert "interrupted" in err
+        assert wait_gone(seen, 5.0) == []
+    finally:
+        kill_all([p.pid for p in run_processes(run_id)])
+        if up.poll() is None:
+            up.kill()
+    assert not run_processes(run_id)

@@ -60,6 +60,7 @@ MONITOR_READY_S = 60.0
 READY_TIMEOUT_S = 15.0
 TOKEN_GONE_WAIT_S = 2.0  # a killed robot's liveliness token must be gone before its spare starts
 EXIT_DEGRADED = 3  # `swarmrt up`: the run completed without a robot that died unplanned
+INTERRUPTED_AT_START = "interrupted during start-up, before the first tick: nothing was recorded"
 # the launcher's own stall watch (plant or router frozen): this much beyond the plant's own
 STALL_MARGIN_S = 2.0
 
@@ -190,15 +191,7 @@ class Launcher:
         return args
 
     def _wait_for_line(self, child: Child, line: str) -> None:
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while time.monotonic() < deadline:
-            if child.log.exists() and line in child.log.read_text(errors="replace"):
-                return
-            if child.proc.poll() is not None:
-                raise UpError(f"{child.name} {describe_exit(child.proc.returncode)} at start; "
-                              f"see {child.log}")
-            time.sleep(0.02)
-        raise UpError(f"{child.name} not ready after {READY_TIMEOUT_S:g} s; see {child.log}")
+        self._wait_for_any(child, (line,), READY_TIMEOUT_S)
 
     def start(self) -> ZenohOptions:
         z = self.opts.zenoh
@@ -293,6 +286,8 @@ class Launcher:
     def _wait_for_any(self, child: Child, lines: tuple[str, ...], timeout: float) -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
+            if self.stop.is_set():  # Ctrl-C while starting: stop now, not after the start-up
+                raise UpError(INTERRUPTED_AT_START)
             text = child.log.read_text(errors="replace") if child.log.exists() else ""
             if any(line in text for line in lines):
                 return
