@@ -624,6 +624,11 @@ def up(
                 f"{lost.get('missed_ticks')} ticks recorded without it",
                 highlight=False, markup=False,
             )
+        for proc, per_src in (result.summary.get("conflicts") or {}).items():
+            console.print(  # forgeries: second messages of a tick unlike the first (kept)
+                f"conflicts: {proc} got {sum(per_src.values())} message(s) contradicting the "
+                f"first of their tick, from {', '.join(sorted(per_src))}",
+                highlight=False, markup=False)
         if report:
             write_report(result.run_dir, topo)
     console.print(f"run folder: {result.run_dir} (run id {result.run_id})", highlight=False)

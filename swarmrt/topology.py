@@ -23,6 +23,7 @@ from swarmrt.control.estimator import EstimatorGains
 from swarmrt.control.follower import OmegaGuard
 from swarmrt.control.leader import LeaderGains
 from swarmrt.expr import ExprError, compile_expr
+from swarmrt.messages import MAX_ABS
 from swarmrt.faults import (
     FaultError,
     FaultSpec,
@@ -32,12 +33,18 @@ from swarmrt.faults import (
 )
 
 ROBOT_ID = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
+# a scenario name is part of a run folder's name (runs/<timestamp>-<name>) and of the default
+# run id (<name>-<8 hex>, keys.RUN_ID): no '/', no '..', nothing a run id cannot hold but '.'
+NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,47}$")
+MAX_FILE_BYTES = 1 << 20  # a scenario file is a few kB: anything beyond 1 MiB is not one
 EDGE = re.compile(r"^\s*([^\s\->]+)\s*->\s*([^\s\->]+)\s*$")
 
 # Numbers are strict: TOML ints and floats are accepted, strings ("5") and booleans are not.
-Real = Annotated[float, Strict()]
-NonNeg = Annotated[float, Strict(), Field(ge=0.0)]
-Pos = Annotated[float, Strict(), Field(gt=0.0)]
+# One set of bounds: no magnitude beyond what the wire carries (swarmrt.messages.MAX_ABS drops
+# larger values as corrupt), so what validate accepts, sim and up both run.
+Real = Annotated[float, Strict(), Field(ge=-MAX_ABS, le=MAX_ABS)]
+NonNeg = Annotated[float, Strict(), Field(ge=0.0, le=MAX_ABS)]
+Pos = Annotated[float, Strict(), Field(gt=0.0, le=MAX_ABS)]
 
 
 class TopologyError(ValueError):
@@ -212,6 +219,15 @@ class Topology(_Strict):
     faults: list[FaultSpec] = Field(default_factory=list)
     agents: AgentsSection = AgentsSection()
 
+    @field_validator("name")
+    @classmethod
+    def _name_shape(cls, v: str) -> str:
+        if not NAME.match(v) or ".." in v:
+            raise ValueError("name must start with a letter or digit and hold only letters, "
+                             "digits, '_', '-' or '.' (no '..', at most 48 characters): it "
+                             "names the run folder and the run id")
+        return v
+
     # --- derived views, computed on demand (the model stays the single source of truth) ---
 
     @property
@@ -279,7 +295,7 @@ def load_topology(
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark (some editors) is dropped
+        text = _read_capped(p)
     except FileNotFoundError:
         raise TopologyError(p, "", "file not found", "check the path") from None
     except UnicodeDecodeError as exc:
@@ -291,6 +307,24 @@ def load_topology(
     if agents:
         check_agents(topo, p, text, p.parent)
     return topo
+
+
+def _read_capped(p: Path) -> str:
+    """The text of scenario file ``p``: a regular file (a FIFO or a device would block or never
+    end) of at most MAX_FILE_BYTES; a byte-order mark (some editors) is dropped."""
+    import os
+    import stat
+
+    st = os.stat(p)
+    if not stat.S_ISREG(st.st_mode):
+        raise TopologyError(p, "", "not a regular file (a FIFO, a device or a folder)",
+                            "give the path of a .toml file")
+    with p.open("rb") as fh:  # read at most the cap: the size may change after stat
+        data = fh.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise TopologyError(p, "", f"larger than {MAX_FILE_BYTES // 1024} KiB: not a scenario "
+                            "file", "give the path of a .toml file")
+    return data.decode("utf-8-sig")
 
 
 #: tomllib's message (start) → how to fix it
@@ -868,7 +902,9 @@ _SHAPE_KEYS = {
     "figure-eight": ("size", "period"),
 }
 #: at most this many tick times t = k·dt are evaluated per reference expression
-MAX_PROBES = 256
+# v_r(t), ω_r(t) are checked at every tick time the run uses (so a pole between probe points,
+# 1/(t-1), is found) up to this many ticks; longer runs are probed at this many evenly spaced ticks
+MAX_PROBES = 200_000
 
 
 def _check_reference(topo: Topology, path, text) -> None:
@@ -899,10 +935,10 @@ def _check_reference(topo: Topology, path, text) -> None:
                 reason = "overflows" if isinstance(exc, OverflowError) else str(exc)
                 raise TopologyError(path, where, f"expression fails at t = {t:g} s: {reason}",
                                     "make it defined for every t in [0, duration]") from None
-            if not isinstance(val, int | float) or not math.isfinite(val):
+            if not isinstance(val, int | float) or not abs(val) <= MAX_ABS:  # NaN, inf too
                 raise TopologyError(path, where,
-                                    f"expression is not a finite number at t = {t:g} s "
-                                    f"(got {val!r})",
+                                    f"expression is not a finite number of magnitude ≤ "
+                                    f"{MAX_ABS:g} at t = {t:g} s (got {val!r})",
                                     "make it finite for every t in [0, duration]")
 
 

@@ -24,7 +24,7 @@ from swarmrt.recorder import Recorder, diag_keys_by_robot
 from swarmrt.runtime.zbus import check
 from swarmrt.sim import run_sim
 from swarmrt.tick.plant import PlantTicker
-from swarmrt.tick.robot import RobotTicker
+from swarmrt.tick.robot import ForgeryError, RobotTicker
 from swarmrt.topology import load_topology
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -261,12 +261,13 @@ def test_robot_drops_forged_ticks():
     r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": -1, "z": (1.0, 2.0, 3.0, 4.0, 5.0)})
     assert node.missing(0) == [] and r1.counters["received"] == 2
     for k in (-1, 2**40, 2):  # a second message of tick −1, one far ahead, one 2 ahead of pose 0
-        r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": k, "z": (9.0,) * 5})
+        z = (1.0, 2.0, 3.0, 4.0, 5.0) if k == -1 else (9.0,) * 5  # (a different -1: a conflict)
+        r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": k, "z": z})
     assert r1.counters["dropped_stale"] == 3 and node.missing(1) == ["R0"]
     r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": 0, "z": (1.0,) * 5})
     assert node.missing(1) == []  # the genuine next tick is still accepted
-    for k in (0, 7):  # a duplicate pose, a jump ahead (lockstep)
-        r1.pose({"kind": "pose", "id": "R1", "k": k, "t": 0.0, "pose": (9.0, 9.0, 9.0)})
+    r1.pose({"kind": "pose", "id": "R1", "k": 0, "t": 0.0, "pose": (20.0, 50.0, 5.0)})  # a copy
+    r1.pose({"kind": "pose", "id": "R1", "k": 7, "t": 0.0, "pose": (9.0, 9.0, 9.0)})  # ahead
     assert r1.counters["dropped_stale"] == 5
     assert r1.try_step()  # pose 0 as first accepted, with R0's tick −1
     sent = []
@@ -301,3 +302,102 @@ def test_plant_keeps_the_first_command_of_a_tick(tmp_path):
     assert all(row.split(",")[v] == "1.0" for row in rows)
     # every forged duplicate counted, the last tick's too (it comes after the end)
     assert ticker.counters["dropped_stale"] == topo.ticks + 1
+    assert ticker.counters["conflicts"] == {"R1": topo.ticks + 1}
+
+
+# -- forgeries: the first message of a tick is kept, a different second one is counted ---------
+
+class ForgingBus(ShuffleBus):
+    """A forger on an open swarm: with each genuine pose of tick k ≥ ``start`` for ``victim``,
+    one made-up pose carrying tick k+1, right behind it; deliveries interleave at random
+    (seeded), so the forgery often arrives while the victim still waits for a neighbour."""
+
+    def __init__(self, seed: int, victim: str, start: int):
+        super().__init__(seed)
+        self.victim, self.start = victim, start
+
+    def publish(self, topic, msg) -> None:
+        super().publish(topic, msg)
+        if topic == ("pose", self.victim) and msg["k"] >= self.start and msg["t"] >= 0:
+            k = msg["k"] + 1
+            super().publish(topic, {"kind": "pose", "id": self.victim, "k": k,
+                                    "t": -1.0, "pose": (1.0, 2.0, 3.0)})
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_forged_next_tick_pose_never_deadlocks_and_ends_the_run_loudly(tmp_path, sim_csv,
+                                                                         seed):
+    """Before: the forged pose k+1 replaced the pending pose k, R2 never answered k and the
+    plant waited for ever (the lockstep deadlock of issue 14). Now pose k is answered first
+    (the forgery is held, never replaces it), and when the genuine pose k+1 comes after the
+    forged one, R2 ends with a ForgeryError naming the tick and the source; the rows recorded
+    until then are the simulator's."""
+    topo, ticker, robots, rec = _swarm(tmp_path, bus := ForgingBus(seed, "R2", 100))
+    ticker.begin(0)
+    with pytest.raises(ForgeryError, match=r"robot R2: .*pose of tick 101: a forgery"):
+        bus.run()
+    rec.close()
+    assert robots["R2"].counters["conflicts"] == {"plant": 1}
+    assert rec.rows == 101  # rows 0…100, every one answered with the genuine poses
+    lines = sim_csv.splitlines(keepends=True)
+    assert (tmp_path / "timeseries.csv").read_bytes() == b"".join(lines[:102])
+
+
+def test_a_forged_pose_equal_to_the_genuine_one_is_harmless(tmp_path, sim_csv):
+    """The same flood with the genuine poses (a replaying forger): sim's record, no conflict."""
+    _topo, ticker, robots, rec = _swarm(tmp_path, bus := MemoryBus())
+    real_publish = bus.publish
+    ahead: dict[int, dict] = {}
+
+    def publish(topic, msg) -> None:  # each genuine pose of R2 is sent a second time, late
+        real_publish(topic, msg)
+        if topic == ("pose", "R2"):
+            ahead[msg["k"]] = msg
+            if msg["k"] - 1 in ahead:
+                real_publish(topic, ahead.pop(msg["k"] - 1))
+
+    bus.publish = publish
+    ticker.begin(0)
+    bus.run()
+    rec.close()
+    assert (tmp_path / "timeseries.csv").read_bytes() == sim_csv
+    assert robots["R2"].counters["conflicts"] == {}
+
+
+def test_a_different_second_estimate_or_command_is_a_counted_conflict(tmp_path):
+    topo = load_topology(TRIANGLE)
+    node = RobotNode(make_agent(topo.robot("R1"), topo), "R1", ["R0"])
+    r1 = RobotTicker(node, MemoryBus(), "realtime")  # counted; lockstep also ends the robot
+    r1.pose({"kind": "pose", "id": "R1", "k": 0, "t": 0.0, "pose": (20.0, 50.0, 5.0)})
+    r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": -1, "z": (1.0, 2.0, 3.0, 4.0, 5.0)})
+    r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": -1, "z": (1.0, 2.0, 3.0, 4.0, 5.0)})
+    assert r1.counters["conflicts"] == {}  # an identical copy is a duplicate, not a conflict
+    r1.estimate("R0", {"kind": "estimate", "id": "R0", "k": -1, "z": (9.0,) * 5})
+    r1.pose({"kind": "pose", "id": "R1", "k": 0, "t": 0.0, "pose": (9.0, 9.0, 9.0)})
+    assert r1.counters["conflicts"] == {"R0": 1, "plant": 1}
+    assert r1.counters["dropped_stale"] == 3
+    lock = RobotTicker(RobotNode(make_agent(topo.robot("R1"), topo), "R1", ["R0"]), MemoryBus())
+    lock.estimate("R0", {"kind": "estimate", "id": "R0", "k": -1, "z": (1.0,) * 5})
+    with pytest.raises(ForgeryError, match="estimate of R0 of tick -1"):
+        lock.estimate("R0", {"kind": "estimate", "id": "R0", "k": -1, "z": (2.0,) * 5})
+    assert lock.counters["conflicts"] == {"R0": 1}
+
+    topo = load_topology(TRIANGLE, ["sim.duration=0.05"])
+    bus = MemoryBus()
+    rec = Recorder(tmp_path, topo, {rid: () for rid in topo.robot_ids})
+    ticker = PlantTicker(Plant(topo), rec, bus, topo.robot_ids, topo.sim.dt, topo.ticks)
+    ticker.subscribe()
+
+    def answer(topic, m) -> None:  # every robot answers; R1's answer comes twice, the same
+        bus.publish(("cmd", m["id"]), {"kind": "cmd", "id": m["id"], "k": m["k"],
+                                       "u": (1.0, 0.5), "diag": {}})
+        if m["id"] == "R0":
+            bus.publish(("cmd", "R1"), {"kind": "cmd", "id": "R1", "k": m["k"],
+                                        "u": (1.0, 0.5), "diag": {}})
+
+    for rid in topo.robot_ids:
+        bus.subscribe(("pose", rid), answer)
+    ticker.begin(0)
+    bus.run()
+    rec.close()
+    assert ticker.counters["conflicts"] == {}

@@ -8,6 +8,7 @@ a handful run the real CLI as subprocesses, to check what a user sees.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -193,3 +194,26 @@ def test_agent_not_checked_by_plain_load() -> None:
     load_topology(path)
     with pytest.raises(TopologyError, match="unknown agent 'folower'"):
         load_topology(path, agents=True)
+
+
+# -- odd files (issue 14): validate blocked for ever on a FIFO, read a 3 GB file whole -----------
+
+def test_a_fifo_or_a_device_is_refused_without_blocking(tmp_path) -> None:
+    fifo = tmp_path / "scenario.toml"
+    os.mkfifo(fifo)
+    for path in (fifo, Path("/dev/zero")):
+        res = subprocess.run([sys.executable, "-m", "swarmrt.cli", "validate", str(path)],
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2, (path, res.stderr)
+        line = _one_error_line(res.stderr)
+        assert str(path) in line and "not a regular file" in line, line
+
+
+def test_an_oversize_file_is_refused_with_one_line(tmp_path) -> None:
+    big = tmp_path / "big.toml"
+    with big.open("wb") as fh:  # sparse: 3 GB of nothing, no disk used
+        fh.truncate(3 * 1024**3)
+    res = _validate(str(big))
+    assert res.exit_code == 2, (res.stdout, res.stderr, res.exception)
+    line = _one_error_line(res.stderr)
+    assert "big.toml" in line and "larger than 1024 KiB" in line, line

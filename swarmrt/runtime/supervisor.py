@@ -64,6 +64,14 @@ def _json_safe(value: Any) -> bool:
     return True
 
 
+def _by_source(conflicts: dict[str, dict[str, int]]) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for per_src in conflicts.values():
+        for src, n in per_src.items():
+            total[src] = total.get(src, 0) + n
+    return total
+
+
 class SupervisorProcess:
     def __init__(
         self,
@@ -286,6 +294,20 @@ class SupervisorProcess:
         process counts with its last report, at most a second old)."""
         return sum_link_counters(self.stats_by_pid)
 
+    def _conflicts(self) -> dict[str, dict[str, int]]:
+        """Receiver → source → second messages of a tick that differed from the first (the
+        tick protocol keeps the first), summed over each process's instances."""
+        out: dict[str, dict[str, int]] = {}
+        for (proc, _), c in sorted(self.stats_by_pid.items()):
+            got = c.get("conflicts")
+            if not isinstance(got, dict):
+                continue
+            for src, n in got.items():
+                if isinstance(n, int) and n > 0:
+                    mine = out.setdefault(proc, {})
+                    mine[str(src)] = mine.get(str(src), 0) + n
+        return out
+
     def _lost_report(self, plant: dict[str, Any]) -> list[dict[str, Any]]:
         """Each unplanned loss with the plant's word on it: the first tick recorded without the
         robot and how many ticks were recorded without it."""
@@ -331,6 +353,14 @@ class SupervisorProcess:
             if gaps and not reason:
                 reason = (f"lockstep: {gaps} estimate message(s) never arrived (lost in "
                           "transit): this record is not the simulator's")
+        conflicts = self._conflicts()
+        extra["conflicts"] = conflicts
+        if conflicts and not reason:
+            n = sum(sum(c.values()) for c in conflicts.values())
+            who = ", ".join(f"{src} ({n_src})" for src, n_src in
+                            sorted(_by_source(conflicts).items()))
+            reason = (f"forgery: {n} message(s) contradicted the first of their tick (conflicts "
+                      f"from {who}): someone else publishes on this run's keys (--secure)")
         if reason:
             extra["error"] = reason
         if self.clock == "realtime":

@@ -6,7 +6,8 @@ in-process simulator (on :class:`~swarmrt.bus.MemoryBus`). Lockstep, one tick k:
 1. :meth:`PlantTicker.begin` applies the pose disturbances due at k and publishes the clock and
    every robot's pose of tick k;
 2. every expected robot answers with its command of tick k (:meth:`PlantTicker.on_cmd`); a
-   command of another tick, or a second one for this tick, is counted ``dropped_stale``;
+   command of another tick, or a second one for this tick, is counted ``dropped_stale`` (and,
+   when it differs from the first, which is kept, ``conflicts`` per robot);
 3. once every expected robot has answered, row k is recorded, the commands are applied
    (:func:`apply_commands`) and the plant integrates; then tick k+1 begins.
 
@@ -74,13 +75,17 @@ class PlantTicker:
         self.began_at = time.monotonic()
         self.got: set[str] = set()
         self.outs: dict[str, Output | None] = dict.fromkeys(self.ids)
+        self._prev_outs: dict[str, Output | None] = {}  # tick k−1's
+        self._early: dict[str, Message] = {}  # robot → its first command of tick k+1
         # the host's counters when given (the plant process publishes them), with these keys
         self.counters: dict[str, Any] = counters if counters is not None else {}
         for key, value in (("ticks", 0), ("received", 0), ("dropped_stale", 0),
                            # robot → ticks recorded without its command (its process gone), and
                            # the first such tick of its latest loss
                            ("absent_ticks_by_robot", dict.fromkeys(self.ids, 0)),
-                           ("lost_at_tick", {})):
+                           ("lost_at_tick", {}),
+                           # robot → second commands of a tick that differ from the first (kept)
+                           ("conflicts", {})):
             self.counters.setdefault(key, value)
 
     def subscribe(self) -> None:
@@ -94,15 +99,42 @@ class PlantTicker:
         self.began_at = time.monotonic()
         self.k = k
         self.got = set()
-        self.outs = dict.fromkeys(self.ids)
+        self._prev_outs, self.outs = self.outs, dict.fromkeys(self.ids)
         self.plant.disturb(k)
         publish_tick(self.bus, k, k * self.dt, self.plant.poses, self.expected, self.ids)
+        early, self._early = self._early, {}
+        for rid, m in early.items():  # answers that came ahead of this tick (see on_cmd)
+            if m["k"] == k:
+                self.expected.add(rid)
+                self.got.add(rid)
+                self.outs[rid] = Output(cmd=m["u"], publish=NO_ESTIMATE, diag=m["diag"])
 
     def on_cmd(self, topic: Topic, m: Message) -> None:
         """A robot's command (the bus has checked it is a valid cmd of the robot it names)."""
         rid = m["id"]
         self.counters["received"] += 1
+        if m["k"] == self.k + 1 and not (self.halted or self.finished):
+            # a command of the next tick: only a robot answering a forged pose sends it (the
+            # genuine pose k+1 is published after every command of k). Kept, the first, for
+            # tick k+1 — dropping it would leave the plant waiting at k+1 for an answer the
+            # robot has already given (a deadlock); the forgery is counted by the robot
+            first = self._early.get(rid)
+            if first is None:
+                self._early[rid] = m
+            else:
+                if (tuple(first["u"]), first["diag"]) != (tuple(m["u"]), m["diag"]):
+                    c = self.counters["conflicts"]
+                    c[rid] = c.get(rid, 0) + 1
+                self.counters["dropped_stale"] += 1
+            return
         if self.halted or self.finished or m["k"] != self.k or rid in self.got:  # late, a dup
+            # the first command of this tick or of the one before (a forgery may come late)
+            first = (self.outs if m["k"] == self.k else
+                     self._prev_outs if m["k"] == self.k - 1 else {}).get(rid)
+            if first is not None and (tuple(first.cmd), first.diag) != (tuple(m["u"]),
+                                                                        m["diag"]):
+                c = self.counters["conflicts"]  # a different second command: a forgery
+                c[rid] = c.get(rid, 0) + 1
             self.counters["dropped_stale"] += 1
             return
         self.expected.add(rid)

@@ -20,7 +20,10 @@ Stale input (counted ``dropped_stale``, never fatal): at most one message per (s
 accepted, the first, so a duplicate or an older tick is dropped; so is an estimate more than one
 tick ahead of the newest pose this robot has seen (a neighbour can be at most one tick ahead:
 the plant does not publish pose k+1 before this robot's command of k) and, in lockstep, a pose
-other than the next tick. What these rules cannot catch is a forger that sends the right id and
+other than the next tick. In lockstep a pose of tick k+1 that arrives while pose k is pending
+(only a forger sends it) never replaces pose k: it is held and answered after k. A second
+message of a tick that differs from the first is counted per source (``conflicts``) and, in
+lockstep, ends the robot with a :class:`ForgeryError` naming the tick and the source. What these rules cannot catch is a forger that sends the right id and
 the right tick before the genuine sender: only authenticated sessions (TLS, access control) can.
 Malformed messages never get here: the bus drops them (``dropped_bad``). In lockstep, ticks
 missing from a neighbour's sequence (a later tick arrived first: the earlier one was lost in
@@ -39,6 +42,10 @@ from swarmrt.node import RobotNode
 REJOIN_WAIT_S = 1.0
 
 
+class ForgeryError(RuntimeError):
+    """Lockstep: a second, different message for a tick (see :meth:`RobotTicker.conflict`)."""
+
+
 class RobotTicker:
     """The tick logic of robot ``node.id``. Not thread-safe: the host serialises the calls."""
 
@@ -55,13 +62,18 @@ class RobotTicker:
         self._live: list[str] | None = None  # the expected in-neighbours (None: to be listed)
         self.counters: dict[str, Any] = {
             "sent": 0, "received": 0, "dropped_stale": 0, "ticks": 0, "answered_again": 0,
-            "gaps": 0,
+            "gaps": 0, "conflicts": {},
         }
         self._pose_topic = pose_topic(self.id)
         self._est_topic = estimate_topic(self.id)
         self._cmd_topic = cmd_topic(self.id)
         self._first_cmd: Message | None = None  # the answer to tick 0 (real time may ask again)
         self._pending: tuple[int, float, tuple[float, float, float]] | None = None
+        # lockstep: the pose of the next tick when it arrives while a pose is pending (only a
+        # forger can send it: the plant publishes pose k+1 after this robot's command of k);
+        # it waits its turn and never replaces the pose the robot answers
+        self._held: tuple[int, float, tuple[float, float, float]] | None = None
+        self._pose_seen: tuple[float, tuple[float, float, float]] | None = None  # newest (t, pose)
         self._last_k = -1
         self._pose_k: int | None = None  # newest pose tick accepted
         self._est_k: dict[str, int] = {}  # per in-neighbour: newest estimate tick accepted
@@ -80,11 +92,13 @@ class RobotTicker:
 
     def on_pose(self, topic: Topic, m: Message) -> None:
         self.pose(m)
-        self.try_step()
+        while self.try_step() and self._pending is not None:  # a held pose may be complete
+            pass
 
     def on_estimate(self, topic: Topic, m: Message) -> None:
         self.estimate(topic[1], m)
-        self.try_step()
+        while self.try_step() and self._pending is not None:
+            pass
 
     def pose(self, m: Message) -> None:
         k, newest = m["k"], self._pose_k
@@ -95,15 +109,44 @@ class RobotTicker:
             self.counters["answered_again"] += 1
             return
         if newest is not None and (k <= newest or (self.lockstep and k != newest + 1)):
+            if k == newest and self._pose_seen != (m["t"], m["pose"]):
+                self.conflict("plant", k)  # a second, different pose of the tick: the first stays
             self.counters["dropped_stale"] += 1
+            return
+        hold = (self.lockstep and self._pending is not None and self._started
+                and not self.rejoin)
+        if hold and self._held is not None:
+            self.counters["dropped_stale"] += 1  # already one pose held: k ≠ newest + 1 anyway
             return
         self.counters["received"] += 1
         self._pose_k = k
-        self._pending = (k, m["t"], m["pose"])
+        self._pose_seen = (m["t"], m["pose"])
+        if hold:
+            self._held = (k, m["t"], m["pose"])
+        else:
+            # before the first step (and for a restarted robot catching up with the plant,
+            # which does not wait for it) the newest pose is the one to answer
+            self._pending = (k, m["t"], m["pose"])
+
+    def conflict(self, src: str, k: int) -> None:
+        """A second message of tick ``k`` from ``src`` that differs from the first (kept): a
+        forgery or a faulty sender; counted per source (``conflicts``), reported in the summary.
+        In lockstep it ends the robot (:class:`ForgeryError`): the run is no longer the
+        simulator's, and a robot that answered a forged pose ahead of the plant would leave its
+        neighbours waiting for ever (its estimates too early to be accepted)."""
+        c = self.counters["conflicts"]
+        c[src] = c.get(src, 0) + 1
+        if self.lockstep:
+            what = "pose" if src == "plant" else f"estimate of {src}"
+            raise ForgeryError(f"robot {self.id}: two different messages for the {what} of tick "
+                               f"{k}: a forgery on the run's keys (the first was kept; "
+                               "--secure admits only the run's processes)")
 
     def estimate(self, src: str, m: Message) -> None:
         k, last = m["k"], self._est_k.get(src)
         if (last is not None and k <= last) or (self._pose_k is not None and k > self._pose_k + 1):
+            if k == last and self._heard.get(src) != tuple(m["z"]):
+                self.conflict(src, k)
             self.counters["dropped_stale"] += 1  # a duplicate, an old tick or one from the future
             return
         self.counters["received"] += 1
@@ -112,7 +155,7 @@ class RobotTicker:
             # messages arrive in order on a reliable link). The step does not wait for ever for
             # them, but the run is no longer the simulator's, and says so (summary: gaps)
             self.counters["gaps"] += k - last - 1
-        self._heard[src] = m["z"]
+        self._heard[src] = tuple(m["z"])
         if self.node.receive(src, k, m["z"]):
             self._est_k[src] = k
             if not self.expected[src]:
@@ -168,7 +211,7 @@ class RobotTicker:
             out = self.node.step(k, t, pose)
         except Exception as exc:
             raise AgentError(self.id, k, exc) from exc
-        self._pending = None
+        self._pending, self._held = self._held, None
         self._last_k = k
         self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k,
                                            "z": out.publish})
