@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import difflib
 import json
-import math
 import re
 import tomllib
 from collections.abc import Iterable, Sequence
@@ -23,7 +22,6 @@ from swarmrt.control.estimator import EstimatorGains
 from swarmrt.control.follower import OmegaGuard
 from swarmrt.control.leader import LeaderGains
 from swarmrt.expr import ExprError, compile_expr
-from swarmrt.messages import MAX_ABS
 from swarmrt.faults import (
     FaultError,
     FaultSpec,
@@ -31,6 +29,7 @@ from swarmrt.faults import (
     parse_fault_string,
     parse_fault_tables,
 )
+from swarmrt.messages import MAX_ABS
 
 ROBOT_ID = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 # a scenario name is part of a run folder's name (runs/<timestamp>-<name>) and of the default

@@ -332,7 +332,7 @@ def test_a_forged_next_tick_pose_never_deadlocks_and_ends_the_run_loudly(tmp_pat
     (the forgery is held, never replaces it), and when the genuine pose k+1 comes after the
     forged one, R2 ends with a ForgeryError naming the tick and the source; the rows recorded
     until then are the simulator's."""
-    topo, ticker, robots, rec = _swarm(tmp_path, bus := ForgingBus(seed, "R2", 100))
+    _topo, ticker, robots, rec = _swarm(tmp_path, bus := ForgingBus(seed, "R2", 100))
     ticker.begin(0)
     with pytest.raises(ForgeryError, match=r"robot R2: .*pose of tick 101: a forgery"):
         bus.run()

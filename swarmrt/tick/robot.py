@@ -23,8 +23,9 @@ the plant does not publish pose k+1 before this robot's command of k) and, in lo
 other than the next tick. In lockstep a pose of tick k+1 that arrives while pose k is pending
 (only a forger sends it) never replaces pose k: it is held and answered after k. A second
 message of a tick that differs from the first is counted per source (``conflicts``) and, in
-lockstep, ends the robot with a :class:`ForgeryError` naming the tick and the source. What these rules cannot catch is a forger that sends the right id and
-the right tick before the genuine sender: only authenticated sessions (TLS, access control) can.
+lockstep, ends the robot with a :class:`ForgeryError` naming the tick and the source. What
+these rules cannot catch is a forger that sends the right id and the right tick before the
+genuine sender and nothing else: only authenticated sessions (TLS, access control) can.
 Malformed messages never get here: the bus drops them (``dropped_bad``). In lockstep, ticks
 missing from a neighbour's sequence (a later tick arrived first: the earlier one was lost in
 transit) are counted ``gaps``: such a run is not the simulator's, and the summary says so.
