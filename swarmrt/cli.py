@@ -884,9 +884,11 @@ def summarize(
     console.print(
         f"{run_dir / 'summary.json'}: rebuilt from {s['recorded_ticks']} recorded ticks ({span} "
         f"of {s['duration_s']:g} s), complete: {str(s['complete']).lower()}"
+        + "".join(f"; {rid} missing from {n} ticks (no command recorded)"
+                  for rid, n in (s.get("missing_robot_ticks") or {}).items())
         + (f"; kept from the run's own summary: {', '.join(s['kept_from_run_summary'])}"
            if s.get("kept_from_run_summary") else ""),
-        highlight=False, markup=False,
+        highlight=False, markup=False, soft_wrap=True,
     )
 
 

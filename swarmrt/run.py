@@ -142,8 +142,14 @@ def summarize_run(run_dir: str | Path, *, force: bool = False,
         info = json.loads((run_dir / RUN_INFO).read_text(encoding="utf-8"))
     topology = load_topology(topo_path)
     ts = load_timeseries(ts_path)
-    complete = len(ts["t"]) == topology.ticks + 1
-    extra = {"rebuilt": True, "run_id": info.get("run_id")}
+    extra: dict[str, Any] = {"rebuilt": True, "run_id": info.get("run_id")}
+    missing = missing_robot_ticks(ts, topology)
+    if missing:
+        extra["missing_robot_ticks"] = missing
+    # complete: every tick recorded, with every robot's command (robots whose crash the
+    # scenario plans excepted), and no error said by the run's own summary
+    complete = (len(ts["t"]) == topology.ticks + 1 and not missing
+                and not previous.get("error"))
     if wall_time_s is None and isinstance(previous.get("wall_time_s"), int | float):
         wall_time_s = previous["wall_time_s"]
     summary = build_summary(run_dir, topology, None, mode=info.get("mode", "unknown"),
@@ -158,6 +164,25 @@ def summarize_run(run_dir: str | Path, *, force: bool = False,
         summary["kept_from_run_summary"] = kept
     write_json_atomic(run_dir / SUMMARY, summary)
     return summary
+
+
+def missing_robot_ticks(ts: dict[str, Any], topology: Topology) -> dict[str, int]:
+    """Robot → rows recorded without its command (``R.v`` is nan: its process was gone or
+    silent), for robots whose crash the scenario does not plan."""
+    import math
+
+    from swarmrt.chaos import crash_schedule
+
+    planned = {f.robot for f in crash_schedule(topology)}
+    out = {}
+    for rid in topology.robot_ids:
+        col = ts.get(f"{rid}.v")
+        if rid in planned or col is None:
+            continue
+        n = sum(1 for v in col if math.isnan(float(v)))
+        if n:
+            out[rid] = n
+    return out
 
 
 def write_json_atomic(path: Path, data: Any) -> None:

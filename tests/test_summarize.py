@@ -97,3 +97,39 @@ def test_summarize_a_record_of_no_tick(tmp_path):
     s = summarize_run(tmp_path, force=True)
     assert s["recorded_ticks"] == 0 and s["recorded_until_s"] is None and s["complete"] is False
     assert s["E_final"] is None and s["robots"]["R1"]["rmse_position"] is None
+
+
+def test_a_rebuilt_run_with_robots_missing_is_incomplete(tmp_path):
+    """Issue 14: a record in which R2 and R3 stopped answering at tick 100 (the router killed,
+    the plant ran on with nobody) was rebuilt as "complete": true."""
+    topo = load_topology(TRIANGLE, ["sim.duration=3"])
+    run_sim(topo, tmp_path, topology_path=TRIANGLE)
+    ts = tmp_path / "timeseries.csv"
+    header, *rows = ts.read_text().splitlines()
+    cols = header.split(",")
+    blank = [cols.index(f"{rid}.{c}") for rid in ("R2", "R3") for c in ("v", "omega")]
+    out = []
+    for k, row in enumerate(rows):
+        cells = row.split(",")
+        if k >= 100:
+            for i in blank:
+                cells[i] = "nan"
+        out.append(",".join(cells))
+    ts.write_text("\n".join([header, *out]) + "\n")
+    (tmp_path / SUMMARY).unlink()
+    r = _cli("summarize", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "complete: false; R2 missing from 201 ticks" in r.stdout, r.stdout
+    s = json.loads((tmp_path / SUMMARY).read_text())
+    assert s["complete"] is False and s["recorded_ticks"] == topo.ticks + 1
+    assert s["missing_robot_ticks"] == {"R2": 201, "R3": 201}
+
+
+def test_summarize_force_keeps_the_runs_error_incomplete(tmp_path):
+    topo = load_topology(TRIANGLE, ["sim.duration=1"])
+    run_sim(topo, tmp_path, topology_path=TRIANGLE)
+    s = json.loads((tmp_path / SUMMARY).read_text())
+    s["complete"], s["error"] = False, "the run's router (pid 1) killed by signal SIGKILL"
+    (tmp_path / SUMMARY).write_text(json.dumps(s))
+    again = summarize_run(tmp_path, force=True)
+    assert again["complete"] is False and again["error"].startswith("the run's router")
