@@ -528,7 +528,7 @@ def up(
     """
     from swarmrt.console import metrics_table, sim_progress
     from swarmrt.keys import check_run_id
-    from swarmrt.runtime.up import UpOptions, run_up
+    from swarmrt.runtime.up import RunIdTaken, UpOptions, run_up
     from swarmrt.runtime.zconfig import ZenohOptions
 
     if clock not in ("lockstep", "realtime"):
@@ -601,9 +601,12 @@ def up(
 
     console.print(f"up {topo.name}: starting the router, supervisor, plant and "
                   f"{len(topo.robots)} robot processes …", highlight=False)
-    with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
-        result = run_up(topo, topology, run_dir, opts, on_start=started,
-                        progress=(lambda t, total: update(t, total)) if show else None)
+    try:
+        with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
+            result = run_up(topo, topology, run_dir, opts, on_start=started,
+                            progress=(lambda t, total: update(t, total)) if show else None)
+    except RunIdTaken as exc:
+        raise fail(str(exc)) from None  # exit 2: refused before anything ran
     if result.summary is not None:
         console.print(metrics_table(result.summary, topo))
         rt = result.summary.get("realtime")

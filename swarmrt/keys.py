@@ -82,6 +82,16 @@ def all_alive(run: str) -> str:
     return f"{PREFIX}/{run}/alive/*"
 
 
+def lease(run: str, stamp: str) -> str:
+    """A launcher's claim on run id ``run`` (a liveliness token; ``swarmrt up``)."""
+    return f"{PREFIX}/{run}/lease/{stamp}"
+
+
+def all_tokens(run: str) -> str:
+    """Every liveliness token of run ``run``: its processes' and its launcher's lease."""
+    return f"{PREFIX}/{run}/**"
+
+
 def control(run: str) -> str:
     return f"{PREFIX}/{run}/control"
 

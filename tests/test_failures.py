@@ -11,12 +11,15 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.proctools import descendants, wait_gone
+from swarmrt.runtime.zconfig import free_port
+from tests.proctools import descendants, kill_all, run_processes, wait_gone
 from tests.test_stalls import _end, _find, _start_up, _wait_rows
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,3 +54,74 @@ def test_the_router_killed_mid_run_ends_the_run_naming_it(tmp_path, clock):
     finally:
         _end(up, pids)
     assert wait_gone(pids, 5.0) == []
+
+
+@pytest.fixture
+def router():
+    """A Zenoh router of this test's own on a free loopback port; its endpoint."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "swarmrt.runtime.router", "--listen", endpoint],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert "router ready" in line, line
+        yield endpoint
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+def _sim_csv(out: Path, duration: str) -> bytes:
+    subprocess.run([sys.executable, "-m", "swarmrt.cli", "sim", str(TRIANGLE), "--out", str(out),
+                    "--duration", duration], check=True, capture_output=True, timeout=120)
+    return (out / "timeseries.csv").read_bytes()
+
+
+@pytest.mark.parametrize("apart_s", [0.0, 4.0])
+def test_a_run_id_live_on_the_router_is_refused(tmp_path, router, apart_s):
+    """Before: two `up --connect EP --run-id same` drove each other's robots, both exit 0. Now
+    the second (or, started together, the younger claim) exits 2 with one line, before any
+    process starts; the other run is byte-identical to sim."""
+    run_id = f"t-lease-{os.getpid()}-{int(apart_s)}"
+    duration = "60" if apart_s else "5"  # apart: the first still runs when the second starts
+    args = ["--connect", router, "--duration", duration]
+    first = _start_up(tmp_path / "a", run_id, args)
+    if apart_s:
+        _wait_rows(tmp_path / "a" / "timeseries.csv", 1, first)
+        time.sleep(apart_s)
+        assert first.poll() is None, "the first run ended before the second started"
+    t0 = time.monotonic()
+    second = _start_up(tmp_path / "b", run_id, args)
+    try:
+        results = {}
+        for name, p in (("b", second), ("a", first)):
+            out, err = p.communicate(timeout=180)
+            results[name] = (p.returncode, out, err, time.monotonic() - t0)
+        codes = sorted(r[0] for r in results.values())
+        assert codes == [0, 2], {n: (r[0], r[2]) for n, r in results.items()}
+        refused = next(n for n, r in results.items() if r[0] == 2)
+        ran = "a" if refused == "b" else "b"
+        if apart_s:
+            assert refused == "b"
+        err = results[refused][2]
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and f"--run-id {run_id}: a run with this id is live" in lines[0]
+        assert "Traceback" not in err
+        assert not (tmp_path / refused / "timeseries.csv").exists()
+        assert not (tmp_path / refused / "summary.json").exists()
+        if apart_s:  # refused while the first still runs
+            assert results["b"][3] < results["a"][3]
+        assert (tmp_path / ran / "timeseries.csv").read_bytes() == _sim_csv(tmp_path / "sim",
+                                                                            duration)
+    finally:
+        _end(first, [])
+        _end(second, [])
+    left = run_processes(run_id)
+    kill_all([p.pid for p in left])
+    assert left == []

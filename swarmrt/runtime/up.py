@@ -70,6 +70,13 @@ class UpError(RuntimeError):
     """The run could not start or ended abnormally; the message is for the user."""
 
 
+class RunIdTaken(UpError):
+    """Another run holds this run id on the router: refused before any process starts."""
+
+
+LEASE_QUERY_S = 2.0  # how long the launcher listens for the tokens of a run id already live
+
+
 @dataclass
 class UpOptions:
     clock: str = "lockstep"
@@ -231,6 +238,11 @@ class Launcher:
             z = z.with_mode("peer")  # each listens on a free loopback port (zconfig)
         clock = ["--clock", self.opts.clock, "--membership", "launcher"]
         run_dir = ["--run-dir", str(self.run_dir)]
+        # this process's session listens before the plant can tick (a crash order at t = 0.1 s
+        # must not go out before anyone carries it out) and holds the run id's lease
+        self._bus = self._bus_session(z, self._clock_t)
+        if secure is None:  # a closed swarm's router is its own: no other run can be on it
+            self._claim_run_id(self._bus[0])
         self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",
                     self._common(z) + run_dir + clock, stdin=subprocess.PIPE)
         self._zopts = z
@@ -243,9 +255,6 @@ class Launcher:
             self._start_monitor(monitor)
         if self.opts.ros2 == "mirror":
             self._start_ros2_mirror(monitor)
-        # this process's session listens before the plant can tick: a crash order at t = 0.1 s
-        # must not go out before anyone carries it out
-        self._bus = self._bus_session(z, self._clock_t)
         self._spawn("plant", "plant",
                     "swarmrt.ros2.plant" if self.opts.plant == "ros2" else "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
@@ -253,6 +262,34 @@ class Launcher:
                        "--stall-timeout", str(self.opts.stall_timeout), *self.opts.plant_args])
         self._started_at = time.monotonic()
         return z
+
+    def _claim_run_id(self, session) -> None:
+        """A run id is a lease on its key space: declare this launcher's claim (a liveliness
+        token held as long as ``session``), then look for any other token of the run id — a
+        process of a live run, or another launcher's claim. Of two launchers that claim at the
+        same moment the older claim wins (the stamps are ordered); the other refuses."""
+        from swarmrt import keys
+
+        stamp = f"{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        mine = keys.lease(self.run_id, stamp)
+        self._lease = session.liveliness().declare_token(mine)
+        holders = []
+        for reply in session.liveliness().get(keys.all_tokens(self.run_id),
+                                               timeout=LEASE_QUERY_S):
+            sample = reply.ok
+            if sample is None:
+                continue
+            key = str(sample.key_expr)
+            if key == mine:
+                continue
+            if "/lease/" in key and keys.last_chunk(key) > stamp:
+                continue  # a younger claim: that launcher refuses
+            holders.append(key.split(f"/{self.run_id}/", 1)[-1])
+        if holders:
+            where = ", ".join(self.endpoints) or "the router"
+            raise RunIdTaken(f"--run-id {self.run_id}: a run with this id is live on {where} "
+                             f"({', '.join(sorted(holders)[:4])}) — fix: give another run id "
+                             "(or none: a random one)")
 
     def _spawn_robot(self, rid: str, rejoin: bool = False) -> Child:
         assert self._zopts is not None
@@ -672,6 +709,9 @@ def run_up(
         if on_start is not None:
             on_start(launcher.run_id, launcher.endpoints)
         error = launcher.watch(progress)
+    except RunIdTaken:
+        _unwrite_run_start(Path(run_dir))  # nothing was started: no run folder is left
+        raise
     except UpError as exc:
         error = str(exc)
     finally:
@@ -691,6 +731,18 @@ def run_up(
         summary = _record_error(Path(run_dir), summary, error)
     return UpResult(run_dir=Path(run_dir), run_id=launcher.run_id, summary=summary, pids=pids,
                     error=error)
+
+
+def _unwrite_run_start(run_dir: Path) -> None:
+    """A run refused before it started leaves no run folder behind (what run_up wrote)."""
+    from swarmrt.run import RUN_INFO, TOPOLOGY_COPY
+
+    for name in (RUN_INFO, TOPOLOGY_COPY):
+        with contextlib.suppress(OSError):
+            (run_dir / name).unlink()
+    for d in (run_dir / "logs", run_dir):
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only when empty
 
 
 def _record_error(run_dir: Path, summary: dict[str, Any] | None,
