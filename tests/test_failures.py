@@ -125,3 +125,33 @@ def test_a_run_id_live_on_the_router_is_refused(tmp_path, router, apart_s):
     left = run_processes(run_id)
     kill_all([p.pid for p in left])
     assert left == []
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_forged_stop_ends_the_run_loudly(tmp_path, router, clock):
+    """Before: one forged `stop` on swarmrt/<run>/control: every robot exited, the plant ran on
+    alone, exit 0, complete true. Now: exit non-zero, the message names the order and its tick."""
+    from swarmrt import keys, messages
+    from swarmrt.runtime.zconfig import ZenohOptions, open_session
+
+    run_id = f"t-forgedstop-{clock}-{os.getpid()}"
+    out = tmp_path / "up"
+    up = _start_up(out, run_id, ["--connect", router, "--duration", "60", "--clock", clock])
+    session = open_session(ZenohOptions(connect=(router,)))
+    try:
+        _wait_rows(out / "timeseries.csv", 300, up)
+        assert up.poll() is None
+        session.put(keys.control(run_id), messages.encode(
+            {"v": messages.SCHEMA_VERSION, "kind": "event", "t": 0.0, "what": "stop",
+             "robot": None, "detail": {}}))
+        _, err = up.communicate(timeout=120)
+        assert up.returncode not in (0, None, 3), err
+        assert "obeyed a stop order at tick" in err and "not from the supervisor" in err, err
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["complete"] is False and "stop order" in summary["error"]
+    finally:
+        session.close()
+        _end(up, [])
+    left = run_processes(run_id)
+    kill_all([p.pid for p in left])
+    assert left == []

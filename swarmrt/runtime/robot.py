@@ -60,6 +60,10 @@ from swarmrt.topology import Topology, load_topology
 STATS_EVERY_S = 1.0
 LINGER_S = 0.05
 MAIN_WAKE_S = 0.1
+# a stop order before this robot has seen the run's last poses (within this many seconds of
+# simulation of the end: real time may skip a pose) does not end a run: only a forger sends it
+EXIT_STOPPED_EARLY = 4
+STOP_MARGIN_S = 1.0
 
 
 class RobotProcess:
@@ -105,6 +109,7 @@ class RobotProcess:
         self._wall_lat: dict[str, tuple[Histogram, list[float]]] = {}
         self.ticker: RobotTicker | None = None
         self.counters: dict[str, Any] = {"pid": os.getpid(), "dropped_bad": 0}
+        self.stopped_early: int | None = None  # the tick of a stop order before the run's end
 
     def subscriptions(self) -> list[str]:
         """Every key expression this robot subscribes to (liveliness keys included)."""
@@ -131,6 +136,14 @@ class RobotProcess:
 
     def _on_control(self, topic: Topic, m: Message) -> None:
         if self.handle_control(m):
+            newest = self.ticker.newest_pose if self.ticker is not None else None
+            ticks = self.topology.ticks
+            margin = round(STOP_MARGIN_S / self.topology.sim.dt)
+            if self.stopped_early is None and (newest is None or newest < ticks - margin):
+                # said loudly (the launcher names it): the tick, and the order's sender
+                self.stopped_early = -1 if newest is None else newest
+                print(f"robot {self.id}: a stop order at tick {self.stopped_early} of {ticks}, "
+                      "before the end of the run: not the supervisor's", flush=True)
             self.stop.set()
 
     def handle_control(self, m: Message) -> bool:
@@ -199,7 +212,9 @@ class RobotProcess:
                     s.undeclare()
         finally:
             session.close()
-        return 1 if self.failures else 0
+        if self.failures:
+            return 1
+        return EXIT_STOPPED_EARLY if self.stopped_early is not None else 0
 
     def _loop(self) -> None:
         """Samples are handled by the Zenoh threads (see the module docstring); this thread

@@ -45,6 +45,7 @@ from typing import Any
 from swarmrt.run import SUMMARY, write_json_atomic, write_run_start
 from swarmrt.runtime.plant import DEFAULT_STALL_TIMEOUT_S, EXIT_STALLED
 from swarmrt.runtime.proc import PARENT_ENV
+from swarmrt.runtime.robot import EXIT_STOPPED_EARLY
 from swarmrt.runtime.zconfig import (
     DEFAULT_LEASE_MS,
     ZenohOptions,
@@ -119,6 +120,19 @@ class UpResult:
     summary: dict[str, Any] | None
     pids: dict[str, int]
     error: str | None = None
+
+
+def _stop_line(log: Path) -> str:
+    """"at tick k of N" from a robot's log line about an early stop order."""
+    import re
+
+    with contextlib.suppress(OSError):
+        m = re.search(r"a stop order at tick (-?\d+) of (\d+)", log.read_text(errors="replace"))
+        if m:
+            if m.group(1) == "-1":
+                return f"at start-up (before tick 0 of {m.group(2)})"
+            return f"at tick {m.group(1)} of {m.group(2)}"
+    return "(see its log)"
 
 
 def describe_exit(code: int | None) -> str:
@@ -446,6 +460,13 @@ class Launcher:
         for c in [c for c in self.children.values() if c.role == "robot"]:
             code = c.proc.poll()
             if c.killed_by_order or code is None or code == 0 or c.exit_reported:
+                continue
+            if code == EXIT_STOPPED_EARLY and self._stall is None:  # (a stall stops them too)
+                return (f"robot {c.name} (pid {c.proc.pid}) obeyed a stop order "
+                        f"{_stop_line(c.log)} before the run's end — not from the supervisor: "
+                        f"something else publishes on swarmrt/{self.run_id}/control (a closed "
+                        "swarm, --secure, admits only the run's processes)")
+            if code == EXIT_STOPPED_EARLY:
                 continue
             if code < 0:
                 self.lost.append(c.name)

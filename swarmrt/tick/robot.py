@@ -163,6 +163,11 @@ class RobotTicker:
                 self.expected[src] = True
                 self._live = None
 
+    @property
+    def newest_pose(self) -> int | None:
+        """The newest pose tick accepted (None: no pose yet)."""
+        return self._pose_k
+
     def neighbour_gone(self, src: str) -> None:
         """The host's word that ``src``'s process is gone: stop waiting for it, forget it."""
         if src not in self.expected:
