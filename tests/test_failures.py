@@ -155,3 +155,45 @@ def test_a_forged_stop_ends_the_run_loudly(tmp_path, router, clock):
     left = run_processes(run_id)
     kill_all([p.pid for p in left])
     assert left == []
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 200 kB tmpfs of this test's own (root only), unmounted at the end."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(mnt)],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here (needs root): {res.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def test_a_full_disk_ends_the_run_naming_the_path(tmp_path, small_disk):
+    """Before: a hang at 243 rows, every process asleep, logs empty, a 0-byte summary.json.tmp
+    left. Now: non-zero within 10 s of the disk filling, one line naming the folder, no .tmp."""
+    out = small_disk / "run"
+    up = _start_up(out, f"t-diskfull-{os.getpid()}", ["--duration", "60"])
+    pids: list[int] = []
+    try:
+        _wait_rows(out / "timeseries.csv", 1, up)
+        pids = [p.pid for p in descendants(up.pid)]
+        while os.statvfs(small_disk).f_bavail > 0 and up.poll() is None:
+            time.sleep(0.02)
+        full_at = time.monotonic()
+        _, err = up.communicate(timeout=120)
+        took = time.monotonic() - full_at
+        assert up.returncode not in (0, None), err
+        assert took < END_WITHIN_S, f"ended {took:.1f} s after the disk filled"
+        errors = [ln for ln in err.splitlines() if ln.startswith("error:")]
+        assert errors == [f"error: no space left on the device of {out}: the record stops at "
+                          f"tick {errors[0].split('tick ')[1].split(' ')[0]} — fix: free space, "
+                          "or --out on another disk"], err
+        assert "Traceback" not in err
+        assert not list(out.rglob("*.tmp"))
+    finally:
+        _end(up, pids)
+    assert wait_gone(pids, 5.0) == []

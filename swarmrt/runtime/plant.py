@@ -71,6 +71,14 @@ from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
 EXIT_STALLED = 5
+EXIT_NO_SPACE = 6  # the record could not be written: the disk (or quota) is full
+
+
+def no_space(failures: list[BaseException]) -> bool:
+    import errno
+
+    return any(isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT)
+               for e in failures)
 DEFAULT_STALL_TIMEOUT_S = 120.0
 FIRST_POSE_RESEND_S = 0.2  # real time: tick 0's pose again to a robot that has not answered it
 SUPERVISOR = "supervisor"  # its liveliness token's name (keys.alive(run, "supervisor"))
@@ -192,7 +200,10 @@ class PlantProcess:
                     complete = self._run_lockstep(recorder)
             finally:
                 if recorder is not None:
-                    recorder.close()
+                    try:
+                        recorder.close()
+                    except OSError as exc:  # a full disk: the run's end is still announced
+                        self.failures.append(exc)
                 self._publish_stats(final=True, complete=complete)
                 end = {"complete": complete, "ticks": self.counters["ticks"]}
                 if self.stalled is not None:
@@ -205,7 +216,7 @@ class PlantProcess:
         finally:
             session.close()
         if self.failures:
-            return 1
+            return EXIT_NO_SPACE if no_space(self.failures) else 1
         return EXIT_STALLED if self.stalled is not None else 0
 
     # -- helpers -----------------------------------------------------------------------------

@@ -26,6 +26,7 @@ cannot be genuine (the ticker's rules: swarmrt.tick.robot).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import threading
@@ -142,8 +143,9 @@ class RobotProcess:
             if self.stopped_early is None and (newest is None or newest < ticks - margin):
                 # said loudly (the launcher names it): the tick, and the order's sender
                 self.stopped_early = -1 if newest is None else newest
-                print(f"robot {self.id}: a stop order at tick {self.stopped_early} of {ticks}, "
-                      "before the end of the run: not the supervisor's", flush=True)
+                with contextlib.suppress(OSError):  # a full disk holds the log
+                    print(f"robot {self.id}: a stop order at tick {self.stopped_early} of "
+                          f"{ticks}, before the end of the run", flush=True)
             self.stop.set()
 
     def handle_control(self, m: Message) -> bool:

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.run import SUMMARY, write_json_atomic, write_run_start
-from swarmrt.runtime.plant import DEFAULT_STALL_TIMEOUT_S, EXIT_STALLED
+from swarmrt.runtime.plant import DEFAULT_STALL_TIMEOUT_S, EXIT_NO_SPACE, EXIT_STALLED
 from swarmrt.runtime.proc import PARENT_ENV
 from swarmrt.runtime.robot import EXIT_STOPPED_EARLY
 from swarmrt.runtime.zconfig import (
@@ -169,6 +169,7 @@ class Launcher:
         self._plant_seen_at: float | None = None
         self._progress_at: float | None = None  # when the plant's tick count last grew
         self._stall: dict[str, Any] | None = None  # the plant's `stall` event
+        self._run_ended = False  # the plant's `run_end` event came
         self.exit_relayed = {rid: threading.Event() for rid in topology.robot_ids}
         self.lost: list[str] = []  # robots that died unplanned (the run goes on, degraded)
         # where a `swarmrt monitor` attaches: the run's own router, else the given --connect
@@ -457,11 +458,15 @@ class Launcher:
         """An error that ends the run, or None. A robot killed by a signal (no restart planned)
         is a loss the run survives, degraded; one that exits with an error code is a fault of its
         program (an agent that raised) and ends the run, as the plant or the router dying does."""
+        if self.children["plant"].proc.poll() == EXIT_NO_SPACE:  # robots stopped after it
+            return (f"no space left on the device of {self.run_dir}: the record stops at tick "
+                    f"{self._plant_stats.get('ticks', '?')} — fix: free space, or --out on "
+                    "another disk")
         for c in [c for c in self.children.values() if c.role == "robot"]:
             code = c.proc.poll()
             if c.killed_by_order or code is None or code == 0 or c.exit_reported:
                 continue
-            if code == EXIT_STOPPED_EARLY and self._stall is None:  # (a stall stops them too)
+            if code == EXIT_STOPPED_EARLY and not self._run_ended:  # (after run_end: genuine)
                 return (f"robot {c.name} (pid {c.proc.pid}) obeyed a stop order "
                         f"{_stop_line(c.log)} before the run's end — not from the supervisor: "
                         f"something else publishes on swarmrt/{self.run_id}/control (a closed "
@@ -549,7 +554,11 @@ class Launcher:
             while True:
                 if sup.proc.poll() is not None:
                     if error is None and sup.proc.returncode != 0:
-                        error = f"supervisor {describe_exit(sup.proc.returncode)}; see {sup.log}"
+                        # what made it fail may be a child's (a full disk: the plant's word)
+                        with contextlib.suppress(subprocess.TimeoutExpired):
+                            plant.proc.wait(timeout=1.0)
+                        error = (self._check_children() or f"supervisor "
+                                 f"{describe_exit(sup.proc.returncode)}; see {sup.log}")
                     break
                 now = time.monotonic()
                 if stopping_since is None:
@@ -625,6 +634,8 @@ class Launcher:
                 self.orders.put((m["what"], m["robot"], m["detail"]))
             elif m["what"] == "stall":
                 self._stall = m["detail"]
+            elif m["what"] == "run_end":  # the supervisor's stop follows: robots end early
+                self._run_ended = True
 
         def on_control(sample) -> None:
             try:
@@ -780,5 +791,8 @@ def _record_error(run_dir: Path, summary: dict[str, Any] | None,
             return None  # nothing was recorded: nothing to summarise
     summary["complete"] = False
     summary["error"] = error
-    write_json_atomic(run_dir / SUMMARY, summary)
+    try:
+        write_json_atomic(run_dir / SUMMARY, summary)
+    except OSError:
+        return None  # a full disk: the error is said on the terminal, nothing half-written
     return summary

@@ -261,12 +261,15 @@ def report_failure(who: str, stop, failures: list):
     import traceback
 
     def on_error(exc: BaseException) -> None:
-        if not failures:
-            print(f"{who}: error in a Zenoh callback:", file=sys.stderr)
-            traceback.print_exception(exc, file=sys.stderr)
-            sys.stderr.flush()
         failures.append(exc)
-        stop.set()
+        stop.set()  # first: printing may fail too (a full disk holds the log)
+        if len(failures) == 1:
+            try:
+                print(f"{who}: error in a Zenoh callback:", file=sys.stderr)
+                traceback.print_exception(exc, file=sys.stderr)
+                sys.stderr.flush()
+            except OSError:
+                pass
 
     return on_error
 
