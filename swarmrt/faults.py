@@ -817,7 +817,19 @@ def fault_warnings(topology: Topology) -> list[str]:
         if t0 is not None and tick_of(t0, dt) > topology.ticks:
             out.append(f"faults[{n}] ({f.kind}): starts at t = {t0:g} s, after the run ends "
                        f"({duration:g} s); it has no effect")
+        elif isinstance(f, DelayFault) and (f.ms - f.jitter_ms) / 1e3 >= duration:
+            out.append(f"faults[{n}] (delay): ms = {f.ms:g} is at least the whole run "
+                       f"({duration:g} s): no message on these links arrives before the end")
+        elif isinstance(f, ChaosFault) and f.interval < max(f.restart_after, RESTART_TAKES_S):
+            out.append(f"faults[{n}] (chaos): a crash every {f.interval:g} s on average is "
+                       f"faster than a restart (restart_after {f.restart_after:g} s, and up to "
+                       f"{RESTART_TAKES_S:g} s to start): crashes queue behind restarts, the "
+                       "run is mostly robots down")
     return out
+
+
+# what a restart takes at most on a loaded machine (README "Chaos": < 1 s in lockstep)
+RESTART_TAKES_S = 1.0
 
 
 def has_kind(topology: Topology, kinds: Sequence[str]) -> bool:

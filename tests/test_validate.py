@@ -217,3 +217,20 @@ def test_an_oversize_file_is_refused_with_one_line(tmp_path) -> None:
     assert res.exit_code == 2, (res.stdout, res.stderr, res.exception)
     line = _one_error_line(res.stderr)
     assert "big.toml" in line and "larger than 1024 KiB" in line, line
+
+
+@pytest.mark.parametrize(("fault", "warning"), [
+    ("crash robot=R2 at=1e9", "starts at t = 1e+09 s, after the run ends (60 s); it has no effect"),
+    ("delay ms=1e12", "ms = 1e+12 is at least the whole run (60 s): no message on these links"),
+    ("chaos rate=1000/s", "a crash every 0.001 s on average is faster than a restart"),
+])
+def test_faults_that_cannot_happen_or_dwarf_the_run_are_warned(fault, warning) -> None:
+    res = _validate(str(TRIANGLE), "--fault", fault)
+    assert res.exit_code == 0, res.stderr
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith("warning: faults[0]") and warning in line, line
+
+
+def test_ordinary_faults_give_no_warning() -> None:
+    res = _validate(str(TRIANGLE), "--fault", "delay ms=100", "--fault", "chaos rate=1/min")
+    assert res.exit_code == 0 and res.stderr == "", res.stderr
