@@ -45,6 +45,8 @@ def test_the_router_killed_mid_run_ends_the_run_naming_it(tmp_path, clock):
         t0 = time.monotonic()
         _, err = up.communicate(timeout=60)
         took = time.monotonic() - t0
+        print(f"router SIGKILL ({clock}): up exit {up.returncode} {took:.1f} s later: "
+              f"{err.strip().splitlines()[-1]}")
         assert up.returncode not in (0, None), err
         assert took < END_WITHIN_S, f"ended {took:.1f} s after the router died"
         assert "router" in err and "SIGKILL" in err, err
@@ -110,6 +112,8 @@ def test_a_run_id_live_on_the_router_is_refused(tmp_path, router, apart_s):
         if apart_s:
             assert refused == "b"
         err = results[refused][2]
+        print(f"run id twice ({apart_s:g} s apart): exit 2 after {results[refused][3]:.1f} s: "
+              f"{err.strip()}")
         lines = err.strip().splitlines()
         assert len(lines) == 1 and f"--run-id {run_id}: a run with this id is live" in lines[0]
         assert "Traceback" not in err
@@ -145,6 +149,7 @@ def test_a_forged_stop_ends_the_run_loudly(tmp_path, router, clock):
             {"v": messages.SCHEMA_VERSION, "kind": "event", "t": 0.0, "what": "stop",
              "robot": None, "detail": {}}))
         _, err = up.communicate(timeout=120)
+        print(f"forged stop ({clock}): exit {up.returncode}: {err.strip().splitlines()[-1]}")
         assert up.returncode not in (0, None, 3), err
         assert "obeyed a stop order at tick" in err and "not from the supervisor" in err, err
         summary = json.loads((out / "summary.json").read_text())
@@ -186,6 +191,8 @@ def test_a_full_disk_ends_the_run_naming_the_path(tmp_path, small_disk):
         full_at = time.monotonic()
         _, err = up.communicate(timeout=120)
         took = time.monotonic() - full_at
+        print(f"full disk: up exit {up.returncode} {took:.1f} s after it filled: "
+              f"{err.strip().splitlines()[-1]}")
         assert up.returncode not in (0, None), err
         assert took < END_WITHIN_S, f"ended {took:.1f} s after the disk filled"
         errors = [ln for ln in err.splitlines() if ln.startswith("error:")]
@@ -197,3 +204,43 @@ def test_a_full_disk_ends_the_run_naming_the_path(tmp_path, small_disk):
     finally:
         _end(up, pids)
     assert wait_gone(pids, 5.0) == []
+
+
+def test_a_forged_next_tick_pose_flood_never_hangs_the_run(tmp_path, router):
+    """Before: one forged pose for R2 carrying tick k+1 at each clock k ≥ 300 deadlocked the
+    lockstep swarm (the forgery replaced the pending pose k; the record stopped at ~300 and `up`
+    hung). Now the run ends at once with an error naming R2, the tick and the forgery."""
+    from swarmrt import keys, messages
+    from swarmrt.runtime.zconfig import ZenohOptions, open_session
+
+    run_id = f"t-forgedpose-{os.getpid()}"
+    out = tmp_path / "up"
+    up = _start_up(out, run_id, ["--connect", router, "--duration", "60"])
+    session = open_session(ZenohOptions(connect=(router,)))
+    pose_key = keys.pose(run_id, "R2")
+
+    def forge(sample) -> None:
+        try:
+            k = messages.decode(sample.payload.to_bytes(), "clock")["k"]
+        except messages.BadMessage:
+            return
+        if k >= 300:
+            session.put(pose_key, messages.pose("R2", k + 1, (k + 1) * 0.01, (1.0, 2.0, 3.0)))
+
+    sub = session.declare_subscriber(keys.clock(run_id), forge)
+    try:
+        _, err = up.communicate(timeout=180)
+        print(f"forged pose flood: exit {up.returncode}: {err.strip().splitlines()[-1]}")
+        assert up.returncode not in (0, None, 3), err
+        assert "robot R2" in err and "two different messages for the pose of tick" in err, err
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["complete"] is False and "R2" in summary["error"]
+        rows = summary["recorded_ticks"]
+        assert 300 <= rows < 6001, rows
+    finally:
+        sub.undeclare()
+        session.close()
+        _end(up, [])
+    left = run_processes(run_id)
+    kill_all([p.pid for p in left])
+    assert left == []

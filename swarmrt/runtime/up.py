@@ -135,6 +135,18 @@ def _stop_line(log: Path) -> str:
     return "(see its log)"
 
 
+def _last_words(log: Path, limit: int = 300) -> str:
+    """": <the last line of ``log``>" (an exception's type and message), or ""."""
+    try:
+        with log.open("rb") as fh:
+            fh.seek(max(0, log.stat().st_size - 4096))
+            lines = [ln.strip() for ln in fh.read().decode(errors="replace").splitlines()]
+    except OSError:
+        return ""
+    last = next((ln for ln in reversed(lines) if ln), "")
+    return f": {last[:limit]}" if last else ""
+
+
 def describe_exit(code: int | None) -> str:
     if code is None:
         return "still running"
@@ -479,7 +491,8 @@ class Launcher:
                 print(f"swarmrt up: robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}; "
                       "the run goes on without it (degraded)", file=sys.stderr, flush=True)
                 continue
-            return f"robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}; see {c.log}"
+            return (f"robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}"
+                    f"{_last_words(c.log)}; see {c.log}")
         router = self.children.get("router")
         if router is not None and router.proc.poll() is not None:
             return (f"the run's router (pid {router.proc.pid}) "
