@@ -261,6 +261,9 @@ def sim(
                 log.write_text("".join(traceback.format_exception(exc.__cause__)),
                                encoding="utf-8")
                 raise fail(f"{exc} — its traceback: {log}", code=1) from None
+            except OSError as exc:  # the run folder's disk filled (or went away) mid-run
+                raise fail(f"cannot write the run folder {run_dir} ({exc.strerror or exc}) — "
+                           "fix: free space, or --out on another disk", code=1) from None
             except KeyboardInterrupt:
                 interrupted = _summarize_interrupted(run_dir, time.perf_counter() - started)
                 console.print(metrics_table(interrupted, topo))

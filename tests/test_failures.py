@@ -244,3 +244,17 @@ def test_a_forged_next_tick_pose_flood_never_hangs_the_run(tmp_path, router):
     left = run_processes(run_id)
     kill_all([p.pid for p in left])
     assert left == []
+
+
+def test_a_full_disk_under_sim_is_one_line(small_disk):
+    """`swarmrt sim` on the same full disk: before, a 10-line OSError traceback."""
+    out = small_disk / "run"
+    res = subprocess.run([sys.executable, "-m", "swarmrt.cli", "sim", str(TRIANGLE), "--out",
+                          str(out), "--duration", "20"], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 1, res.stderr
+    assert "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"error: cannot write the run folder {out} (No space left on device) — fix: free "
+        "space, or --out on another disk"], res.stderr
+    assert not list(out.rglob("*.tmp"))
