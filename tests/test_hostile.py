@@ -312,7 +312,10 @@ def expected_counts(topo: Topology, run: str, forged: Forged) -> dict[str, dict[
         heard = [keys.pose(run, rid), keys.control(run), *(keys.estimate(run, j) for j in inn[rid])]
         out[rid] = {"dropped_bad": sum(forged.bad[k] for k in heard),
                     "dropped_stale": sum(forged.stale[k] for k in heard)}
-    cmd_keys = [k for k in {*forged.bad, *forged.stale} if k.endswith("/cmd")]
+    # the plant hears the commands and (as `swarmrt up` starts it, --membership launcher) the
+    # control key, for the supervisor's member_exit orders
+    cmd_keys = [k for k in {*forged.bad, *forged.stale}
+                if k.endswith("/cmd") or k == keys.control(run)]
     out["plant"] = {"dropped_bad": sum(forged.bad[k] for k in cmd_keys),
                     "dropped_stale": sum(forged.stale[k] for k in cmd_keys)}
     sup = [k for k in {*forged.bad, *forged.stale}

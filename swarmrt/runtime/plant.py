@@ -158,6 +158,8 @@ class PlantProcess:
     def _on_control(self, topic: Topic, m: Message) -> None:
         if m["what"] == "member_exit" and m["robot"] in self.plant.poses:
             self.q.put(("exit", m["robot"]))
+        elif m["what"] not in ("member_exit", "stop"):
+            self.counters["dropped_bad"] += 1  # the only orders there are (as for the robots)
         # the supervisor's other orders (stop) are for the robots: the plant ends on its own
 
     def run(self) -> int:
