@@ -216,7 +216,11 @@ class RobotProcess:
             session.close()
         if self.failures:
             return 1
-        return EXIT_STOPPED_EARLY if self.stopped_early is not None else 0
+        # for `swarmrt up` (membership launcher), which knows whether the run had ended; a
+        # robot started by hand says it in its log only (the plant's start timeout, a stall and
+        # an interrupted supervisor stop robots early too, and no launcher tells them apart)
+        early = self.stopped_early is not None and self.membership == "launcher"
+        return EXIT_STOPPED_EARLY if early else 0
 
     def _loop(self) -> None:
         """Samples are handled by the Zenoh threads (see the module docstring); this thread
