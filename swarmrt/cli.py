@@ -278,6 +278,9 @@ def sim(
                 log.write_text("".join(traceback.format_exception(exc.__cause__)),
                                encoding="utf-8")
                 raise fail(f"{exc} — its traceback: {log}", code=1) from None
+            except OSError as exc:  # the run folder's disk filled (or went away) mid-run
+                raise fail(f"cannot write the run folder {run_dir} ({exc.strerror or exc}) — "
+                           "fix: free space, or --out on another disk", code=1) from None
             except KeyboardInterrupt:
                 interrupted = _summarize_interrupted(run_dir, time.perf_counter() - started)
                 console.print(metrics_table(interrupted, topo))
@@ -548,7 +551,7 @@ def up(
     """
     from swarmrt.console import metrics_table, sim_progress
     from swarmrt.keys import check_run_id
-    from swarmrt.runtime.up import UpOptions, run_up
+    from swarmrt.runtime.up import RunIdTaken, UpOptions, run_up
     from swarmrt.runtime.zconfig import ZenohOptions
 
     if clock not in ("lockstep", "realtime"):
@@ -622,9 +625,12 @@ def up(
 
     console.print(f"up {topo.name}: starting the router, supervisor, plant and "
                   f"{len(topo.robots)} robot processes …", highlight=False)
-    with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
-        result = run_up(topo, topology, run_dir, opts, on_start=started,
-                        progress=(lambda t, total: update(t, total)) if show else None)
+    try:
+        with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
+            result = run_up(topo, topology, run_dir, opts, on_start=started,
+                            progress=(lambda t, total: update(t, total)) if show else None)
+    except RunIdTaken as exc:
+        raise fail(str(exc)) from None  # exit 2: refused before anything ran
     if result.summary is not None:
         console.print(metrics_table(result.summary, topo))
         rt = result.summary.get("realtime")
@@ -645,6 +651,11 @@ def up(
                 f"{lost.get('missed_ticks')} ticks recorded without it",
                 highlight=False, markup=False,
             )
+        for proc, per_src in (result.summary.get("conflicts") or {}).items():
+            console.print(  # forgeries: second messages of a tick unlike the first (kept)
+                f"conflicts: {proc} got {sum(per_src.values())} message(s) contradicting the "
+                f"first of their tick, from {', '.join(sorted(per_src))}",
+                highlight=False, markup=False)
         if report:
             write_report(result.run_dir, topo)
     console.print(f"run folder: {result.run_dir} (run id {result.run_id})", highlight=False)
@@ -903,9 +914,11 @@ def summarize(
     console.print(
         f"{run_dir / 'summary.json'}: rebuilt from {s['recorded_ticks']} recorded ticks ({span} "
         f"of {s['duration_s']:g} s), complete: {str(s['complete']).lower()}"
+        + "".join(f"; {rid} missing from {n} ticks (no command recorded)"
+                  for rid, n in (s.get("missing_robot_ticks") or {}).items())
         + (f"; kept from the run's own summary: {', '.join(s['kept_from_run_summary'])}"
            if s.get("kept_from_run_summary") else ""),
-        highlight=False, markup=False,
+        highlight=False, markup=False, soft_wrap=True,
     )
 
 

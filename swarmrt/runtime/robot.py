@@ -26,6 +26,7 @@ cannot be genuine (the ticker's rules: swarmrt.tick.robot).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import threading
@@ -60,6 +61,10 @@ from swarmrt.topology import Topology, load_topology
 STATS_EVERY_S = 1.0
 LINGER_S = 0.05
 MAIN_WAKE_S = 0.1
+# a stop order before this robot has seen the run's last poses (within this many seconds of
+# simulation of the end: real time may skip a pose) does not end a run: only a forger sends it
+EXIT_STOPPED_EARLY = 4
+STOP_MARGIN_S = 1.0
 
 
 class RobotProcess:
@@ -105,6 +110,7 @@ class RobotProcess:
         self._wall_lat: dict[str, tuple[Histogram, list[float]]] = {}
         self.ticker: RobotTicker | None = None
         self.counters: dict[str, Any] = {"pid": os.getpid(), "dropped_bad": 0, "clock": clock}
+        self.stopped_early: int | None = None  # the tick of a stop order before the run's end
 
     def subscriptions(self) -> list[str]:
         """Every key expression this robot subscribes to (liveliness keys included)."""
@@ -131,6 +137,15 @@ class RobotProcess:
 
     def _on_control(self, topic: Topic, m: Message) -> None:
         if self.handle_control(m):
+            newest = self.ticker.newest_pose if self.ticker is not None else None
+            ticks = self.topology.ticks
+            margin = round(STOP_MARGIN_S / self.topology.sim.dt)
+            if self.stopped_early is None and (newest is None or newest < ticks - margin):
+                # said loudly (the launcher names it): the tick, and the order's sender
+                self.stopped_early = -1 if newest is None else newest
+                with contextlib.suppress(OSError):  # a full disk holds the log
+                    print(f"robot {self.id}: a stop order at tick {self.stopped_early} of "
+                          f"{ticks}, before the end of the run", flush=True)
             self.stop.set()
 
     def handle_control(self, m: Message) -> bool:
@@ -199,7 +214,13 @@ class RobotProcess:
                     s.undeclare()
         finally:
             session.close()
-        return 1 if self.failures else 0
+        if self.failures:
+            return 1
+        # for `swarmrt up` (membership launcher), which knows whether the run had ended; a
+        # robot started by hand says it in its log only (the plant's start timeout, a stall and
+        # an interrupted supervisor stop robots early too, and no launcher tells them apart)
+        early = self.stopped_early is not None and self.membership == "launcher"
+        return EXIT_STOPPED_EARLY if early else 0
 
     def _loop(self) -> None:
         """Samples are handled by the Zenoh threads (see the module docstring); this thread

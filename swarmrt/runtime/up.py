@@ -43,8 +43,9 @@ from pathlib import Path
 from typing import Any
 
 from swarmrt.run import SUMMARY, write_json_atomic, write_run_start
-from swarmrt.runtime.plant import DEFAULT_STALL_TIMEOUT_S, EXIT_STALLED
+from swarmrt.runtime.plant import DEFAULT_STALL_TIMEOUT_S, EXIT_NO_SPACE, EXIT_STALLED
 from swarmrt.runtime.proc import PARENT_ENV
+from swarmrt.runtime.robot import EXIT_STOPPED_EARLY
 from swarmrt.runtime.zconfig import (
     DEFAULT_LEASE_MS,
     ZenohOptions,
@@ -69,6 +70,13 @@ Progress = Callable[[float, float], None]
 
 class UpError(RuntimeError):
     """The run could not start or ended abnormally; the message is for the user."""
+
+
+class RunIdTaken(UpError):
+    """Another run holds this run id on the router: refused before any process starts."""
+
+
+LEASE_QUERY_S = 2.0  # how long the launcher listens for the tokens of a run id already live
 
 
 @dataclass
@@ -115,6 +123,31 @@ class UpResult:
     error: str | None = None
 
 
+def _stop_line(log: Path) -> str:
+    """"at tick k of N" from a robot's log line about an early stop order."""
+    import re
+
+    with contextlib.suppress(OSError):
+        m = re.search(r"a stop order at tick (-?\d+) of (\d+)", log.read_text(errors="replace"))
+        if m:
+            if m.group(1) == "-1":
+                return f"at start-up (before tick 0 of {m.group(2)})"
+            return f"at tick {m.group(1)} of {m.group(2)}"
+    return "(see its log)"
+
+
+def _last_words(log: Path, limit: int = 300) -> str:
+    """": <the last line of ``log``>" (an exception's type and message), or ""."""
+    try:
+        with log.open("rb") as fh:
+            fh.seek(max(0, log.stat().st_size - 4096))
+            lines = [ln.strip() for ln in fh.read().decode(errors="replace").splitlines()]
+    except OSError:
+        return ""
+    last = next((ln for ln in reversed(lines) if ln), "")
+    return f": {last[:limit]}" if last else ""
+
+
 def describe_exit(code: int | None) -> str:
     if code is None:
         return "still running"
@@ -149,6 +182,7 @@ class Launcher:
         self._plant_seen_at: float | None = None
         self._progress_at: float | None = None  # when the plant's tick count last grew
         self._stall: dict[str, Any] | None = None  # the plant's `stall` event
+        self._run_ended = False  # the plant's `run_end` event came
         self.exit_relayed = {rid: threading.Event() for rid in topology.robot_ids}
         self.lost: list[str] = []  # robots that died unplanned (the run goes on, degraded)
         # where a `swarmrt monitor` attaches: the run's own router, else the given --connect
@@ -224,6 +258,11 @@ class Launcher:
             z = z.with_mode("peer")  # each listens on a free loopback port (zconfig)
         clock = ["--clock", self.opts.clock, "--membership", "launcher"]
         run_dir = ["--run-dir", str(self.run_dir)]
+        # this process's session listens before the plant can tick (a crash order at t = 0.1 s
+        # must not go out before anyone carries it out) and holds the run id's lease
+        self._bus = self._bus_session(z, self._clock_t)
+        if secure is None:  # a closed swarm's router is its own: no other run can be on it
+            self._claim_run_id(self._bus[0])
         self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",
                     self._common(z) + run_dir + clock, stdin=subprocess.PIPE)
         self._zopts = z
@@ -236,9 +275,6 @@ class Launcher:
             self._start_monitor(monitor)
         if self.opts.ros2 == "mirror":
             self._start_ros2_mirror(monitor)
-        # this process's session listens before the plant can tick: a crash order at t = 0.1 s
-        # must not go out before anyone carries it out
-        self._bus = self._bus_session(z, self._clock_t)
         self._spawn("plant", "plant",
                     "swarmrt.ros2.plant" if self.opts.plant == "ros2" else "swarmrt.runtime.plant",
                     self._common(z) + run_dir + clock
@@ -246,6 +282,34 @@ class Launcher:
                        "--stall-timeout", str(self.opts.stall_timeout), *self.opts.plant_args])
         self._started_at = time.monotonic()
         return z
+
+    def _claim_run_id(self, session) -> None:
+        """A run id is a lease on its key space: declare this launcher's claim (a liveliness
+        token held as long as ``session``), then look for any other token of the run id — a
+        process of a live run, or another launcher's claim. Of two launchers that claim at the
+        same moment the older claim wins (the stamps are ordered); the other refuses."""
+        from swarmrt import keys
+
+        stamp = f"{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        mine = keys.lease(self.run_id, stamp)
+        self._lease = session.liveliness().declare_token(mine)
+        holders = []
+        for reply in session.liveliness().get(keys.all_tokens(self.run_id),
+                                               timeout=LEASE_QUERY_S):
+            sample = reply.ok
+            if sample is None:
+                continue
+            key = str(sample.key_expr)
+            if key == mine:
+                continue
+            if "/lease/" in key and keys.last_chunk(key) > stamp:
+                continue  # a younger claim: that launcher refuses
+            holders.append(key.split(f"/{self.run_id}/", 1)[-1])
+        if holders:
+            where = ", ".join(self.endpoints) or "the router"
+            raise RunIdTaken(f"--run-id {self.run_id}: a run with this id is live on {where} "
+                             f"({', '.join(sorted(holders)[:4])}) — fix: give another run id "
+                             "(or none: a random one)")
 
     def _spawn_robot(self, rid: str, rejoin: bool = False) -> Child:
         assert self._zopts is not None
@@ -401,9 +465,20 @@ class Launcher:
         """An error that ends the run, or None. A robot killed by a signal (no restart planned)
         is a loss the run survives, degraded; one that exits with an error code is a fault of its
         program (an agent that raised) and ends the run, as the plant or the router dying does."""
+        if self.children["plant"].proc.poll() == EXIT_NO_SPACE:  # robots stopped after it
+            return (f"no space left on the device of {self.run_dir}: the record stops at tick "
+                    f"{self._plant_stats.get('ticks', '?')} — fix: free space, or --out on "
+                    "another disk")
         for c in [c for c in self.children.values() if c.role == "robot"]:
             code = c.proc.poll()
             if c.killed_by_order or code is None or code == 0 or c.exit_reported:
+                continue
+            if code == EXIT_STOPPED_EARLY and not self._run_ended:  # (after run_end: genuine)
+                return (f"robot {c.name} (pid {c.proc.pid}) obeyed a stop order "
+                        f"{_stop_line(c.log)} before the run's end — not from the supervisor: "
+                        f"something else publishes on swarmrt/{self.run_id}/control (a closed "
+                        "swarm, --secure, admits only the run's processes)")
+            if code == EXIT_STOPPED_EARLY:
                 continue
             if code < 0:
                 self.lost.append(c.name)
@@ -411,7 +486,8 @@ class Launcher:
                 print(f"swarmrt up: robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}; "
                       "the run goes on without it (degraded)", file=sys.stderr, flush=True)
                 continue
-            return f"robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}; see {c.log}"
+            return (f"robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}"
+                    f"{_last_words(c.log)}; see {c.log}")
         router = self.children.get("router")
         if router is not None and router.proc.poll() is not None:
             return (f"the run's router (pid {router.proc.pid}) "
@@ -486,7 +562,11 @@ class Launcher:
             while True:
                 if sup.proc.poll() is not None:
                     if error is None and sup.proc.returncode != 0:
-                        error = f"supervisor {describe_exit(sup.proc.returncode)}; see {sup.log}"
+                        # what made it fail may be a child's (a full disk: the plant's word)
+                        with contextlib.suppress(subprocess.TimeoutExpired):
+                            plant.proc.wait(timeout=1.0)
+                        error = (self._check_children() or f"supervisor "
+                                 f"{describe_exit(sup.proc.returncode)}; see {sup.log}")
                     break
                 now = time.monotonic()
                 if stopping_since is None:
@@ -562,6 +642,8 @@ class Launcher:
                 self.orders.put((m["what"], m["robot"], m["detail"]))
             elif m["what"] == "stall":
                 self._stall = m["detail"]
+            elif m["what"] == "run_end":  # the supervisor's stop follows: robots end early
+                self._run_ended = True
 
         def on_control(sample) -> None:
             try:
@@ -666,6 +748,9 @@ def run_up(
         if on_start is not None:
             on_start(launcher.run_id, launcher.endpoints)
         error = launcher.watch(progress)
+    except RunIdTaken:
+        _unwrite_run_start(Path(run_dir))  # nothing was started: no run folder is left
+        raise
     except UpError as exc:
         error = str(exc)
     finally:
@@ -687,6 +772,18 @@ def run_up(
                     error=error)
 
 
+def _unwrite_run_start(run_dir: Path) -> None:
+    """A run refused before it started leaves no run folder behind (what run_up wrote)."""
+    from swarmrt.run import RUN_INFO, TOPOLOGY_COPY
+
+    for name in (RUN_INFO, TOPOLOGY_COPY):
+        with contextlib.suppress(OSError):
+            (run_dir / name).unlink()
+    for d in (run_dir / "logs", run_dir):
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only when empty
+
+
 def _record_error(run_dir: Path, summary: dict[str, Any] | None,
                   error: str) -> dict[str, Any] | None:
     """The error that ended the run, in ``summary.json`` (``complete: false``); the summary is
@@ -701,5 +798,8 @@ def _record_error(run_dir: Path, summary: dict[str, Any] | None,
             return None  # nothing was recorded: nothing to summarise
     summary["complete"] = False
     summary["error"] = error
-    write_json_atomic(run_dir / SUMMARY, summary)
+    try:
+        write_json_atomic(run_dir / SUMMARY, summary)
+    except OSError:
+        return None  # a full disk: the error is said on the terminal, nothing half-written
     return summary
