@@ -37,6 +37,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -151,7 +152,9 @@ def _zenoh_opts(a: WorkerArgs):
 
 def _zenoh_sub(a: WorkerArgs) -> dict[str, Any]:
     from swarmrt.runtime.robot import RobotProcess
-    from swarmrt.runtime.zconfig import direct, open_session
+    from swarmrt.runtime.zbus import ZenohBus
+    from swarmrt.runtime.zconfig import open_session
+    from swarmrt.tick.robot import RobotTicker
     from swarmrt.topology import load_topology
 
     assert a.topology is not None
@@ -168,8 +171,8 @@ def _zenoh_sub(a: WorkerArgs) -> dict[str, Any]:
 
     robot.node.receive = receive  # type: ignore[method-assign]
 
-    def on_estimate(sample) -> None:
-        robot._on_estimate(sample)
+    def on_estimate(topic, m) -> None:  # what the robot process's bus hands its ticker
+        ticker.on_estimate(topic, m)
         cb_stamps.append(now_ns())
 
     def on_bare(sample) -> None:
@@ -178,10 +181,14 @@ def _zenoh_sub(a: WorkerArgs) -> dict[str, Any]:
 
     session = open_session(_zenoh_opts(a))
     try:
-        # the estimate subscription as a robot declares it (direct callback); the bare pair
+        # the estimate subscription as a robot process declares it (its Zenoh bus: a direct
+        # callback that decodes, checks and hands the message to the robot's ticker); the bare pair
         # as zenoh-python's examples do (a plain callable: run on a Python thread of its own)
-        subs = [session.declare_subscriber(keys.estimate(a.run_id, ROBOT_SRC), direct(on_estimate)),
-                session.declare_subscriber(_bare_key(a.run_id), on_bare)]
+        bus = ZenohBus(session, a.run_id, _zenoh_opts(a), threading.RLock(), robot.counters,
+                       lambda: False)
+        ticker = RobotTicker(robot.node, bus, "lockstep")
+        bus.subscribe(("estimate", ROBOT_SRC), on_estimate)
+        subs = [*bus.subscribers, session.declare_subscriber(_bare_key(a.run_id), on_bare)]
         print("ready", flush=True)
         # the robot handles each estimate on the Zenoh thread (run to completion), as it does
         # in a swarm: this thread only waits for the end
