@@ -40,7 +40,8 @@ TRIANGLE_TOPICS = {
     "/R0/odom": ODOM, "/R0/cmd_vel": TWIST, "/R0/diag/S": "std_msgs/msg/Float64",
     **{k: v for r in ("R1", "R2", "R3") for k, v in {
         f"/{r}/odom": ODOM, f"/{r}/cmd_vel": TWIST, f"/{r}/leader_estimate": ODOM,
-        f"/{r}/diag/guard": "std_msgs/msg/Float64"}.items()},
+        f"/{r}/diag/guard": "std_msgs/msg/Float64",
+        f"/{r}/diag/sat": "std_msgs/msg/Float64"}.items()},
     "/events": "std_msgs/msg/String",
 }
 
@@ -314,13 +315,17 @@ def test_a_killed_up_run_exports_every_complete_row(tmp_path):
         assert r.returncode == 0, (fmt, r.stderr)
     complete = len(_csv_rows(run_dir / "timeseries.csv"))
     assert complete > 150
+    # the rebuilt summary keeps the run's own events (summarize --force): up to the last row
+    last_t = _csv_rows(run_dir / "timeseries.csv")[-1]["t"]
+    kept = json.loads((run_dir / "summary.json").read_text()).get("events") or []
+    n_events = sum(1 for e in kept if e["t"] <= last_t)
     rows, _ = check_mcap(run_dir / "recording.mcap", run_dir / "timeseries.csv",
-                         TRIANGLE_TOPICS, 0)
+                         TRIANGLE_TOPICS, n_events)
     assert rows == complete
     info = yaml.safe_load((run_dir / "rosbag2" / "metadata.yaml").read_text())
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]}
-    assert counts == {t: (0 if t == "/events" else complete) for t in TRIANGLE_TOPICS}
+    assert counts == {t: (n_events if t == "/events" else complete) for t in TRIANGLE_TOPICS}
     import pyarrow.parquet as pq
 
     assert pq.read_table(run_dir / "timeseries.parquet").num_rows == complete
@@ -332,5 +337,5 @@ def test_the_read_benchmark_runs():
                         "--duration", "1", "--runs", "1"], capture_output=True, text=True,
                        timeout=240)
     assert r.returncode == 0, r.stderr
-    assert "101 rows × 46 columns" in r.stdout
+    assert "101 rows × 49 columns" in r.stdout  # k, t, 5 of the reference, 4 robots × (5 + diag)
     assert "| Parquet, read_parquet (pyarrow) |" in r.stdout
