@@ -17,7 +17,8 @@ from swarmrt.cli import app
 
 COMMANDS = sorted(typer.main.get_command(app).commands)  # type: ignore[attr-defined]
 PYTHON_TYPES = re.compile(
-    r"<(bool|str|int|float|path|list\[[^\]]*\])>|\{[a-z_]+\}|list\[str\]|\bNoneType\b")
+    r"<(bool|str|int|float|path|list\[[^\]]*\])>|\{(?!id\})[a-z_]+\}|list\[str\]|\bNoneType\b")
+# ({id} is no type name: the robot-id placeholder of --ros2-pose-topic, /{id}/odom)
 
 
 def _help(*args: str) -> str:
