@@ -72,7 +72,9 @@ LOSS_PERCENT = 30
 LOSS_TOL = 0.05
 BUILD_TIMEOUT_S = 1200  # a cold build: debootstrap (2–5 min here), wheels, docker build
 RUN_TIMEOUT_S = 300
-LEFT_OUT = {"matplotlib", "rerun-sdk"}  # docker/requirements.txt: no container needs them
+# docker/requirements.txt: no container of a swarm needs them — figures and the monitor, the
+# Python API's DataFrames, the recordings and ROS 2 messages (the compose runs prove it)
+LEFT_OUT = {"matplotlib", "rerun-sdk", "pandas", "pyarrow", "rosbags", "mcap"}
 
 pytestmark = [pytest.mark.slow]
 
