@@ -470,7 +470,7 @@ def section_baseline(er: ExperimentResults, results: Results, out: Path
                           fmt(r.p("follower.omega_max"), "g"), fmt(r.m("rmse_followers_mean")),
                           fmt(r.m("final_position_error_max")), fmt(r.m("converged")),
                           fmt(r.m("held")), fmt(r.m("v_peak"), ".3g")])
-        sec.lines += ["Actuator limits (issue 18, beyond the paper): every law with its commands "
+        sec.lines += ["Actuator limits (beyond the paper): every law with its commands "
                       "clipped at speed ≤ v_max, turn rate ≤ ω_max (the lookahead law's own "
                       "default is 10 m/s, 10 rad/s). Does the paper's law converge at all with a "
                       "limit of "
@@ -1851,7 +1851,8 @@ def changes_lines(previous: str | None, verdicts: Sequence[Verdict]) -> list[str
     if not rows:
         return [*lines, "No verdict changed.", ""]
     lines += ["Every claim whose verdict (or the Kanayama column) differs from the page this one "
-              "replaced, or whose criterion changed (issue 18). The lookahead column is new.", ""]
+              "replaced, or whose criterion changed in this revision. The lookahead column is "
+              "new.", ""]
     lines += table(["claim", "verdict before", "now", "Kanayama before", "now", "why"], rows,
                    "llllll")
     return [*lines, ""]
