@@ -29,7 +29,9 @@ from tests.test_hostile import router  # noqa: F401  (the fixture: a router of t
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
 # the non-singular follower law: no start-up speed bursts (the PD law's reach thousands of m/s)
-ROBOT_SETTINGS = ("follower.controller=kanayama",)
+# the non-singular law, and the estimator reading the 0.5 bound was measured with (the printed
+# reading's lockstep E_final is 0.146 against 0.060: less margin for a loaded host's real time)
+ROBOT_SETTINGS = ("follower.controller=kanayama", "estimator.reading=uniform")
 
 
 # -- pieces (no processes) -------------------------------------------------------------------------
