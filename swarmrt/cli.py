@@ -2,18 +2,33 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
-import time
-from pathlib import Path
-from typing import Annotated
 
-import typer
-from rich.console import Console
-from rich.text import Text
 
-from swarmrt import __version__
-from swarmrt.helpstyle import conventional_help
-from swarmrt.topology import Topology, TopologyError, load_topology
+def _interrupted_while_loading(signum, frame):  # Ctrl-C before the command runs: no traceback
+    sys.stderr.write("interrupted\n")
+    raise SystemExit(130)
+
+
+# the imports below take a second on a loaded host; main() handles Ctrl-C from then on (a
+# handler can only be set from the main thread: elsewhere nothing changes)
+_default_sigint = None
+with contextlib.suppress(ValueError):
+    _default_sigint = signal.signal(signal.SIGINT, _interrupted_while_loading)
+
+import time  # noqa: E402 (after the handler: Ctrl-C during these imports is one line)
+from pathlib import Path  # noqa: E402
+from typing import Annotated  # noqa: E402
+
+import typer  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.text import Text  # noqa: E402
+
+from swarmrt import __version__  # noqa: E402
+from swarmrt.helpstyle import conventional_help  # noqa: E402
+from swarmrt.topology import Topology, TopologyError, load_topology  # noqa: E402
 
 app = typer.Typer(
     name="swarmrt",
@@ -1132,6 +1147,10 @@ def main() -> None:
         err_console.print("interrupted")
         sys.exit(130)
 
+
+# the module is loaded: Ctrl-C is KeyboardInterrupt again (main() and the commands handle it)
+if _default_sigint is not None:
+    signal.signal(signal.SIGINT, _default_sigint)
 
 if __name__ == "__main__":
     main()

@@ -129,7 +129,9 @@ def test_histogram_percentiles_match_the_exact_ones():
 
 @pytest.mark.processes
 def test_chaos_on_real_processes_lockstep(tmp_path):
-    ov = ["sim.duration=34"]
+    # the reading whose recovery the tail bound (+0.01) was measured with: under the printed
+    # reading, now the default, E settles more slowly and the crash-free tail itself drifts
+    ov = ["sim.duration=34", "estimator.reading=uniform"]
     faults = ["chaos every=4 mode=periodic jitter=1 end=26"]
     topo = load_topology(TRIANGLE, ov, faults)
     planned = crash_schedule(topo)
