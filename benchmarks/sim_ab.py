@@ -64,8 +64,10 @@ def main() -> int:
             for r in range(ns.rounds):
                 for name, tree in trees.items():
                     out = Path(tmp) / f"{name}-{r}"
-                    res = subprocess.run([sys.executable, "-c", CHILD, str(tree),
-                                          str(ns.topology.resolve()), str(out)],
+                    # each commit's own copy of the scenario (its format may have changed)
+                    topo = tree / ns.topology.resolve().relative_to(ROOT)
+                    res = subprocess.run([sys.executable, "-c", CHILD, str(tree), str(topo),
+                                          str(out)],
                                          capture_output=True, text=True, check=True)
                     m = json.loads(res.stdout.strip().splitlines()[-1])
                     assert m["file"].startswith(str(tree)), m["file"]
