@@ -176,7 +176,7 @@ CLAIMS: tuple[Claim, ...] = (
 )
 CLAIM = {c.id: c for c in CLAIMS}
 
-#: criteria changed by issue 18, and why (the page's closing note cites them)
+#: criteria changed in this revision, and why (the page's closing note cites them)
 CRITERION_CHANGES = {
     "D2": "criterion changed: judged on the full-run RMSE (the paper's metric), no longer on the "
           "settled RMSE, whose 0 ms baseline (≈ 4 cm) is mostly the one-tick lag of our timing "
@@ -1825,7 +1825,7 @@ _OLD_LAW = re.compile(r"\| ([A-Z]\d+) \| [^|]* \| .*? \| [^|]* \| (holds|does no
 def changes_lines(previous: str | None, verdicts: Sequence[Verdict]) -> list[str]:
     """The closing note: every verdict that differs from the ``previous`` page's (its text), and
     why — a criterion changed (:data:`CRITERION_CHANGES`) or, with the same criterion, the runs
-    changed (the default reading of (43), the Ω of (69): issue 18)."""
+    changed (the default reading of (43), the Ω of (69))."""
     if not previous:
         return []
     old: dict[str, str] = {}

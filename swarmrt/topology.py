@@ -109,7 +109,7 @@ class EstimatorSection(_Strict):
     """``[estimator]``: which leader-state estimate the followers use, and its gains (eq. 43).
 
     reading: where γ sits in (43) — ``"paper"`` (as printed: on the leader term of every line),
-    ``"uniform"`` (on the whole disagreement of 43a–c; the default before issue 18),
+    ``"uniform"`` (on the whole disagreement of 43a–c; the former default),
     ``"leader-pose"`` (on the leader term of 43a–c only); see
     :data:`swarmrt.control.estimator.EstimatorReading`.
     """
