@@ -68,13 +68,11 @@ class MemoryBus:
         self._subs: dict[Topic, list[Handler]] = {}
         self.queue: deque[tuple[Topic, Message, list[Handler]]] = deque()
         self.tap: Handler | None = None
-        self.published = 0
 
     def subscribe(self, topic: Topic, handler: Handler) -> None:
         self._subs.setdefault(topic, []).append(handler)
 
     def publish(self, topic: Topic, msg: Message) -> None:
-        self.published += 1
         if self.tap is not None:
             self.tap(topic, msg)
         subs = self._subs.get(topic)
@@ -94,6 +92,3 @@ class MemoryBus:
             if until is not None and until():
                 break
         return n
-
-    def pending(self) -> int:
-        return len(self.queue)

@@ -184,7 +184,6 @@ class Launcher:
         self._stall: dict[str, Any] | None = None  # the plant's `stall` event
         self._run_ended = False  # the plant's `run_end` event came
         self.exit_relayed = {rid: threading.Event() for rid in topology.robot_ids}
-        self.lost: list[str] = []  # robots that died unplanned (the run goes on, degraded)
         # where a `swarmrt monitor` attaches: the run's own router, else the given --connect
         self.endpoints: tuple[str, ...] = tuple(opts.zenoh.connect)
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
@@ -280,7 +279,6 @@ class Launcher:
                     self._common(z) + run_dir + clock
                     + ["--start-timeout", str(self.opts.start_timeout),
                        "--stall-timeout", str(self.opts.stall_timeout), *self.opts.plant_args])
-        self._started_at = time.monotonic()
         return z
 
     def _claim_run_id(self, session) -> None:
@@ -481,7 +479,6 @@ class Launcher:
             if code == EXIT_STOPPED_EARLY:
                 continue
             if code < 0:
-                self.lost.append(c.name)
                 self._report_exit(c.name, c, planned=False)
                 print(f"swarmrt up: robot {c.name} (pid {c.proc.pid}) {describe_exit(code)}; "
                       "the run goes on without it (degraded)", file=sys.stderr, flush=True)
