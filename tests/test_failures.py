@@ -134,7 +134,8 @@ def test_a_run_id_live_on_the_router_is_refused(tmp_path, router, apart_s):
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_forged_stop_ends_the_run_loudly(tmp_path, router, clock):
     """Before: one forged `stop` on swarmrt/<run>/control: every robot exited, the plant ran on
-    alone, exit 0, complete true. Now: exit non-zero, the message names the order and its tick."""
+    alone, exit 0, complete true. Now: exit non-zero, the message names the order, its tick and
+    the Zenoh session that sent it."""
     from swarmrt import keys, messages
     from swarmrt.runtime.zconfig import ZenohOptions, open_session
 
@@ -152,6 +153,8 @@ def test_a_forged_stop_ends_the_run_loudly(tmp_path, router, clock):
         print(f"forged stop ({clock}): exit {up.returncode}: {err.strip().splitlines()[-1]}")
         assert up.returncode not in (0, None, 3), err
         assert "obeyed a stop order at tick" in err and "not from the supervisor" in err, err
+        # the sender named as Zenoh carries it: this session's id, in the sample's timestamp
+        assert f"from Zenoh session {session.zid()}" in err, err
         summary = json.loads((out / "summary.json").read_text())
         assert summary["complete"] is False and "stop order" in summary["error"]
     finally:

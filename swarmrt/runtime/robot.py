@@ -67,6 +67,20 @@ EXIT_STOPPED_EARLY = 4
 STOP_MARGIN_S = 1.0
 
 
+def sample_source(sample) -> str:
+    """The Zenoh session a sample says it comes from: its source info's id when the publisher
+    attached one, else the id in its timestamp (the publishing session's HLC with swarmrt's
+    configuration; the first router's for a session that does not stamp). Neither is
+    authenticated in an open swarm: a closed swarm (--secure) is what admits only the run's
+    processes."""
+    info = getattr(sample, "source_info", None)
+    if info is not None:
+        return f"Zenoh session {info.source_id.zid} (its source info)"
+    if sample.timestamp is not None:
+        return f"Zenoh session {sample.timestamp.get_id()} (its timestamp's id)"
+    return "an unnamed Zenoh session (no source info, no timestamp)"
+
+
 class RobotProcess:
     def __init__(
         self,
@@ -111,6 +125,7 @@ class RobotProcess:
         self.ticker: RobotTicker | None = None
         self.counters: dict[str, Any] = {"pid": os.getpid(), "dropped_bad": 0, "clock": clock}
         self.stopped_early: int | None = None  # the tick of a stop order before the run's end
+        self._control_source = "unknown"  # the Zenoh session the last control order came from
 
     def subscriptions(self) -> list[str]:
         """Every key expression this robot subscribes to (liveliness keys included)."""
@@ -125,6 +140,9 @@ class RobotProcess:
     # -- callbacks: run to completion on the receiving Zenoh thread, under the lock --------------
 
     def _measure(self, topic: Topic, sample) -> None:
+        if topic[0] == "control":
+            self._control_source = sample_source(sample)
+            return
         if topic[0] != "estimate" or sample.timestamp is None:
             return
         latency_ms = (time.time() - sample.timestamp.get_time().timestamp()) * 1e3
@@ -145,7 +163,8 @@ class RobotProcess:
                 self.stopped_early = -1 if newest is None else newest
                 with contextlib.suppress(OSError):  # a full disk holds the log
                     print(f"robot {self.id}: a stop order at tick {self.stopped_early} of "
-                          f"{ticks}, before the end of the run", flush=True)
+                          f"{ticks}, before the end of the run, from {self._control_source}",
+                          flush=True)
             self.stop.set()
 
     def handle_control(self, m: Message) -> bool:

@@ -128,11 +128,13 @@ def _stop_line(log: Path) -> str:
     import re
 
     with contextlib.suppress(OSError):
-        m = re.search(r"a stop order at tick (-?\d+) of (\d+)", log.read_text(errors="replace"))
+        m = re.search(r"a stop order at tick (-?\d+) of (\d+), before the end of the run"
+                      r"(?:, from (.+))?", log.read_text(errors="replace"))
         if m:
+            source = f" from {m.group(3).strip()}" if m.group(3) else ""
             if m.group(1) == "-1":
-                return f"at start-up (before tick 0 of {m.group(2)})"
-            return f"at tick {m.group(1)} of {m.group(2)}"
+                return f"at start-up (before tick 0 of {m.group(2)}){source}"
+            return f"at tick {m.group(1)} of {m.group(2)}{source}"
     return "(see its log)"
 
 
