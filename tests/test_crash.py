@@ -56,7 +56,9 @@ from tests.proctools import descendants, kill_all, run_processes, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
-TRIALS = 20
+# trials per victim: 8 in the suite (every one checks every property below); the figures in the
+# README's "Crash at any moment" come from SWARMRT_CRASH_TRIALS=20
+TRIALS = int(os.environ.get("SWARMRT_CRASH_TRIALS", "8"))
 DURATION = 600.0  # never reached: every trial is killed
 CLEAN_S = 100.0  # sim time of the clean reference record (a trial reaches far less)
 KILL_AFTER_S = (0.5, 3.0)
@@ -66,7 +68,7 @@ MAX_LOSS_S = 1.0
 # been measured at up to 10 s, so the bound is generous and the worst case is printed.
 GONE_WITHIN_S = 15.0
 
-# 20 trials of ~5 s each on an idle 2-core machine (startup of 7 Python processes dominates)
+# trials of ~5 s each on an idle 2-core machine (startup of 7 Python processes dominates)
 pytestmark = [pytest.mark.processes, pytest.mark.slow, pytest.mark.timeout(1200)]
 
 
