@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import psutil
@@ -29,6 +30,7 @@ TRIANGLE = ROOT / "topologies" / "triangle.toml"
 ROLES = ["R0", "R1", "R2", "R3", "plant", "router", "supervisor"]
 STALLS_S = (0.5, 1.5, 3.0, 10.0)
 DURATION = 10.0  # 1,001 ticks: the four stalls fall at seeded ticks among them
+PARALLEL = 4  # frozen runs at a time
 
 pytestmark = [pytest.mark.processes, pytest.mark.slow]
 
@@ -84,13 +86,14 @@ def _rows(csv: Path) -> int:
         return 0
 
 
-def _wait_rows(csv: Path, n: int, up: subprocess.Popen, timeout: float = 120.0) -> int:
+def _wait_rows(csv: Path, n: int, up: subprocess.Popen, timeout: float = 120.0,
+               poll: float = 0.01) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         got = _rows(csv)
         if got >= n or up.poll() is not None:
             return got
-        time.sleep(0.01)
+        time.sleep(poll)
     raise AssertionError(f"the run did not reach tick {n} in {timeout:g} s")
 
 
@@ -114,32 +117,51 @@ def _end(up: subprocess.Popen, pids: list[int]) -> None:
     kill_all(pids)
 
 
-@pytest.mark.parametrize("role", ROLES)
-def test_a_frozen_process_is_waited_for(tmp_path, sim_csv, role):
-    """SIGSTOP, 0.5 / 1.5 / 3 / 10 s, SIGCONT — four times in one lockstep run, at seeded random
-    ticks: the record is byte-identical to sim's and the run exits 0."""
+def _frozen_run(tmp: Path, role: str) -> dict:
+    """One lockstep run of the triangle whose ``role`` is SIGSTOPped four times (0.5 / 1.5 / 3 /
+    10 s) at seeded random ticks; what the test checks, with every process of it ended."""
     rng = random.Random(f"stall-{role}")
     ticks = sorted(rng.sample(range(50, int(DURATION * 100) - 100), len(STALLS_S)))
-    out = tmp_path / "up"
+    out = tmp / "up"
     up = _start_up(out, f"t-stall-{role}-{os.getpid()}", ["--duration", str(DURATION)])
     pids: list[int] = []
     try:
         victim = _find(up, role)
-        _wait_rows(out / "timeseries.csv", 1, up)
+        _wait_rows(out / "timeseries.csv", 1, up, poll=0.05)
         pids = [p.pid for p in descendants(up.pid)]
         for k, seconds in zip(ticks, STALLS_S, strict=True):
-            if _wait_rows(out / "timeseries.csv", k, up) < k:
-                break  # the run ended early: the assertions below say how
+            if _wait_rows(out / "timeseries.csv", k, up, poll=0.05) < k:
+                break  # the run ended early: the assertions say how
             _freeze(victim, seconds)
-        _, err = up.communicate(timeout=120)
-        assert up.returncode == 0, err
-        assert (out / "timeseries.csv").read_bytes() == sim_csv, (
-            f"{role} frozen at ticks {ticks}: the record differs from sim's")
-        summary = json.loads((out / "summary.json").read_text())
-        assert summary["complete"] is True and not summary.get("degraded")
+        _, err = up.communicate(timeout=180)
     finally:
         _end(up, pids)
-    assert wait_gone(pids, 5.0) == []
+    summary = out / "summary.json"
+    return {"ticks": ticks, "code": up.returncode, "err": err,
+            "csv": (out / "timeseries.csv").read_bytes(),
+            "summary": json.loads(summary.read_text()) if summary.exists() else None,
+            "left": wait_gone(pids, 5.0)}
+
+
+@pytest.fixture(scope="module")
+def frozen_runs(tmp_path_factory) -> dict[str, Future]:
+    """The runs of every role, PARALLEL at a time: a freeze keeps a run idle for 15 s in all,
+    and lockstep's byte equality does not depend on how busy the host is — so they share it."""
+    tmp = tmp_path_factory.mktemp("stalls")
+    with ThreadPoolExecutor(max_workers=PARALLEL) as pool:
+        return {role: pool.submit(_frozen_run, tmp / role, role) for role in ROLES}
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_a_frozen_process_is_waited_for(sim_csv, frozen_runs, role):
+    """SIGSTOP, 0.5 / 1.5 / 3 / 10 s, SIGCONT — four times in one lockstep run, at seeded random
+    ticks: the record is byte-identical to sim's and the run exits 0."""
+    run = frozen_runs[role].result()
+    assert run["code"] == 0, run["err"]
+    assert run["csv"] == sim_csv, (
+        f"{role} frozen at ticks {run['ticks']}: the record differs from sim's")
+    assert run["summary"]["complete"] is True and not run["summary"].get("degraded")
+    assert run["left"] == []
 
 
 @contextlib.contextmanager
