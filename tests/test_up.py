@@ -275,7 +275,11 @@ def test_ctrl_c_during_start_up_ends_at_once_without_a_traceback(tmp_path, after
         assert up.returncode not in (0, None)
         assert "Traceback" not in err, err
         assert took < 5.0, f"took {took:.1f} s to stop"
-        if not started:
+        # killed by the signal itself: it came before the interpreter had set its handler (a
+        # loaded host can take seconds to start Python); nothing to say then, and nothing said
+        if up.returncode == -signal.SIGINT:
+            assert err == "", err
+        elif not started:
             assert "interrupted" in err
         assert wait_gone(seen, 5.0) == []
     finally:
