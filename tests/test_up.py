@@ -273,14 +273,17 @@ def test_ctrl_c_during_start_up_ends_at_once_without_a_traceback(tmp_path, after
         _, err = up.communicate(timeout=30)
         took = time.monotonic() - t0
         assert up.returncode not in (0, None)
-        assert "Traceback" not in err, err
         assert took < 5.0, f"took {took:.1f} s to stop"
-        # killed by the signal itself: it came before the interpreter had set its handler (a
-        # loaded host can take seconds to start Python); nothing to say then, and nothing said
-        if up.returncode == -signal.SIGINT:
-            assert err == "", err
-        elif not started:
-            assert "interrupted" in err
+        # A loaded host can take seconds to start Python. A signal before the interpreter has
+        # its handler kills the process silently; one before swarmrt's first line is the
+        # interpreter's KeyboardInterrupt (no frame of swarmrt in it). From swarmrt's first line
+        # on, Ctrl-C is one line and no traceback.
+        early = up.returncode == -signal.SIGINT or (
+            err.rstrip().endswith("KeyboardInterrupt") and "/swarmrt/" not in err)
+        if not early:
+            assert "Traceback" not in err, err
+            if not started:
+                assert "interrupted" in err
         assert wait_gone(seen, 5.0) == []
     finally:
         kill_all([p.pid for p in run_processes(run_id)])
