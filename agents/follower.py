@@ -8,8 +8,16 @@ Tracking law (``[follower] controller``): ``pd`` — eqs. (61) + (69) with the n
 ``p`` — the same with K2 = 0 (ablation); ``kanayama`` — the non-singular Kanayama law;
 ``lookahead`` — a look-ahead point tracking the goal (ours, non-singular).
 The Ω of (69) is ``[follower] omega``: ``estimate`` (the paper's ω̂ − Hθ̃, i.e. θ̂̇_i) or ``own``
-(the follower's ω_i from (61)). Ω̇ and u̇_y of eq. (69) are one-step backward differences (zero
-on the first tick). Every law's command is clipped at ``[follower] v_max, omega_max``
+(the follower's ω_i from (61)). Ω̇ and u̇_y of eq. (69) are backward differences over the time
+since the previous step (zero on the first tick).
+
+Elapsed time (``Observation.steps``, n ticks of Ts since the previous step): the distributed
+estimate is first carried over the n − 1 ticks it missed — Euler steps of Ts (at most
+:data:`MAX_SUBSTEPS`, longer ones beyond that) with the inputs held as they are now (zero-order
+hold) — then stepped once more as on any tick; the backward differences divide by n·Ts. With
+n = 1 (lockstep, every tick) this is exactly the one-step law.
+
+Every law's command is clipped at ``[follower] v_max, omega_max``
 (:meth:`swarmrt.topology.FollowerSection.limits`); the ``sat`` diagnostic is 1 on a tick where a
 limit acted.
 
@@ -45,6 +53,9 @@ from swarmrt.control.follower import (
 from swarmrt.control.kinematics import Pose
 
 _ZERO5: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+#: the most Euler sub-steps that carry the estimate over a gap (3 s at Ts = 0.01 s): each is
+#: Ts long up to there, so the estimator stays stable; a longer gap takes longer steps
+MAX_SUBSTEPS = 300
 
 
 @register_agent("follower")
@@ -111,6 +122,15 @@ class FollowerAgent(Agent):
         peers = [inputs[j] for j in held]
         if self._kind == "distributed":
             leader = inputs.get(self._leader)
+            gap = obs.steps - 1
+            if gap > 0:  # carry the estimate over the ticks this robot missed (module docstring)
+                n = min(gap, MAX_SUBSTEPS)
+                h = gap * self._dt / n
+                z = self._z
+                for _ in range(n):
+                    z = euler_update(z, distributed_derivative(z, leader, peers,
+                                                               self._egains).dz, h)
+                self._z = z
             return self._z, distributed_derivative(self._z, leader, peers, self._egains)
         if self._kind == "centralized":
             if self._leader in inputs:
@@ -140,8 +160,9 @@ class FollowerAgent(Agent):
             if self._prev_omega is None:
                 w_dot = uy_dot = 0.0
             else:
-                w_dot = (omega - self._prev_omega) / self._dt
-                uy_dot = (err.u_y - self._prev_uy) / self._dt
+                h = obs.steps * self._dt  # the time since the previous step (n·Ts)
+                w_dot = (omega - self._prev_omega) / h
+                uy_dot = (err.u_y - self._prev_uy) / h
             v, active = pd_velocity_law(omega, w_dot, err, uy_dot, self._k1, self._k2,
                                         self._guard)
             guard = 1.0 if active else 0.0

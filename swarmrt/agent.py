@@ -51,12 +51,20 @@ class Observation:
     k: tick; t: simulation time [s] = k·dt; pose: own (x, y, θ) from the plant;
     inputs: robot id → the 5-vector that in-neighbour published (its estimate of the leader,
     or the leader's own (x0, y0, θ0, v0, ω0)); ids absent from ``inputs`` were not heard.
+    steps: ticks of plant time since this agent's previous step (≥ 1; the elapsed time is
+    ``steps · Ts``). Always 1 in lockstep without stall faults; larger in real time when the
+    robot missed poses (it was descheduled, stalled, or the plant's poses were lost), and after
+    a ``stall`` fault. An agent integrates what it integrates over that interval.
+    stamps: robot id → the tick at which the message in ``inputs`` was published (its age at
+    tick k is ``k − stamps[id]`` ticks: 1 without faults).
     """
 
     k: int
     t: float
     pose: Pose
     inputs: Mapping[str, State5]
+    steps: int = 1
+    stamps: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(slots=True)

@@ -96,6 +96,8 @@ class RobotNode:
         self.in_neighbours = list(in_neighbours)
         self.filter = link_filter or PassThrough()
         self.inputs: dict[str, State5] = {}
+        self.stamps: dict[str, int] = {}  # src → publish tick of the message in ``inputs``
+        self._last_k: int | None = None  # the tick of the previous step
         self._pending: dict[str, deque[tuple[int, int, State5]]] = {
             j: deque() for j in self.in_neighbours
         }
@@ -153,6 +155,7 @@ class RobotNode:
             self.links[src].dropped += len(self._pending[src])
             self._pending[src].clear()
             self.inputs.pop(src, None)
+            self.stamps.pop(src, None)
 
     def _deliver(self, k: int) -> None:
         inputs = self.inputs
@@ -178,9 +181,11 @@ class RobotNode:
             c.epochs[epoch] = c.epochs.get(epoch, 0) + len(due)
             if best is not None:
                 inputs[src] = best[1]
+                self.stamps[src] = best[0]
 
     def step(self, k: int, t: float, pose: Pose) -> Output:
-        """Deliver what is due at tick k and run the agent once."""
+        """Deliver what is due at tick k and run the agent once, telling it how many ticks of
+        plant time passed since its previous step (``Observation.steps``: 1 on the first)."""
         if self._state is not None:
             for src in self.in_neighbours:
                 if self._state(src, self.id, k) != LINK_UP and (
@@ -188,4 +193,6 @@ class RobotNode:
                 ):
                     self.forget(src)
         self._deliver(k)
-        return self.agent.step(Observation(k=k, t=t, pose=pose, inputs=self.inputs))
+        last, self._last_k = self._last_k, k
+        steps = 1 if last is None or k <= last else k - last
+        return self.agent.step(Observation(k, t, pose, self.inputs, steps, self.stamps))
