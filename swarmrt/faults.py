@@ -30,6 +30,15 @@ Kinds (times in simulation seconds; a message belongs to the time it was *publis
                   follower, or a list), ``leader`` (true: the leader may be a victim too),
                   ``start``, ``end``, ``restart`` (default true), ``restart_after`` [s]: random
                   crashes, expanded from the seed into ``crash`` faults (:mod:`swarmrt.chaos`).
+``stall``         ``robot`` (an id, or ``plant``: ``'stall plant ms=300 at=20'``), ``ms``,
+                  ``at``, optional ``every`` [s] (again every S s, until ``end`` or the run's
+                  end) and ``jitter_ms`` (each stall's length drawn uniformly in
+                  ms ± jitter_ms, seeded): the process does not step for that long — a robot
+                  skips its steps (lockstep: it repeats its last estimate and command, marked
+                  held, and the plant's ``cmd_vel`` watchdog stops it once the command is
+                  ``[sim] cmd_timeout_ticks`` old; real time: the process really sleeps); the
+                  plant process sleeps (real time: its clock slips; lockstep: the run waits and
+                  the record is unchanged).
 ``impulse``       ``robot``, ``at`` (a time or a list), ``dx``, ``dy`` [m], ``dtheta`` [rad]:
                   the plant moves the robot instantly.
 ``lateral``       ``robots`` (``"*"`` = every follower, an id, or a list), ``at`` (a time or a
@@ -290,6 +299,31 @@ class CrashFault(_Fault):
     restart_after: NonNeg = 0.0
 
 
+class StallFault(_Fault):
+    """``robot`` (an id, or ``"plant"``) does not step for ``ms`` from ``at`` (and every
+    ``every`` s after, until ``end``); each length is ms ± uniform ``jitter_ms``, seeded
+    (:func:`stall_windows`)."""
+
+    kind: Literal["stall"]
+    robot: str
+    ms: Annotated[float, Strict(), Field(gt=0.0)]
+    at: NonNeg
+    every: Annotated[float, Strict(), Field(gt=0.0)] | None = None
+    end: NonNeg | None = None
+    jitter_ms: NonNeg = 0.0
+
+    @model_validator(mode="after")
+    def _window(self) -> StallFault:
+        if self.end is not None and self.end <= self.at:
+            raise ValueError(f"end ({self.end:g}) must be after at ({self.at:g})")
+        if self.jitter_ms >= self.ms:
+            raise ValueError(f"jitter_ms ({self.jitter_ms:g}) must be below ms ({self.ms:g})")
+        if self.every is not None and self.every * 1e3 <= self.ms + self.jitter_ms:
+            raise ValueError(f"every ({self.every:g} s) must be longer than a stall "
+                             f"({self.ms + self.jitter_ms:g} ms at most)")
+        return self
+
+
 def _norm_rate(v: Any) -> Any:
     """Crashes per minute: a number, or ``"N/min"``, ``"N/s"``, ``"N/h"`` (e.g. ``rate=1/min``)."""
     if isinstance(v, str):
@@ -372,7 +406,7 @@ class LateralFault(_Fault):
 
 FaultSpec = Annotated[
     DelayFault | LossFault | LinkDownFault | LinkUpFault | TopologyFault | CrashFault
-    | ChaosFault | ImpulseFault | LateralFault,
+    | ChaosFault | ImpulseFault | LateralFault | StallFault,
     Field(discriminator="kind"),
 ]
 
@@ -386,6 +420,7 @@ KINDS: dict[str, type[_Fault]] = {
     "chaos": ChaosFault,
     "impulse": ImpulseFault,
     "lateral": LateralFault,
+    "stall": StallFault,
 }
 NETWORK_KINDS = ("delay", "loss", "link_down", "link_up", "topology")
 PLANT_KINDS = ("impulse", "lateral")
@@ -455,6 +490,9 @@ def parse_fault_string(text: str) -> dict[str, Any]:
         kind = v.strip()
     table: dict[str, Any] = {"kind": kind}
     for tok in rest:
+        if kind == "stall" and tok == "plant" and "robot" not in table:
+            table["robot"] = "plant"  # 'stall plant ms=300 at=20'
+            continue
         key, sep, value = tok.partition("=")
         key = key.strip()
         if not sep or not key or not value.strip():
@@ -548,6 +586,37 @@ def parse_fault_tables(tables: Any) -> list[_Fault]:
 
 # ----------------------------------------------------------------------------------------------
 # time, edges, and the network timeline
+
+
+#: the ``robot`` of a ``stall`` fault that stalls the plant process
+PLANT = "plant"
+
+
+def stall_windows(topology: Topology, who: str) -> list[tuple[int, int, float]]:
+    """Every stall of ``who`` (a robot id or :data:`PLANT`), in order: (first tick, ticks,
+    seconds). A stall of length L s starting at time t covers ticks tick_of(t) … +
+    max(1, round(L / dt)) − 1. With ``jitter_ms`` each length is drawn from the stream
+    ``rng_for(seed, "stall", n, i)`` (fault index n, occurrence i): the same seed, the same
+    stalls, in sim and in every process of ``up``."""
+    dt, duration = topology.sim.dt, topology.sim.duration
+    out: list[tuple[int, int, float]] = []
+    for n, f in enumerate(topology.faults):
+        if not isinstance(f, StallFault) or f.robot != who:
+            continue
+        end = duration if f.end is None else min(f.end, duration)
+        t, i = f.at, 0
+        while t <= end:
+            ms = f.ms
+            if f.jitter_ms:
+                ms += float(rng_for(topology.sim.seed, "stall", n, i).uniform(-f.jitter_ms,
+                                                                               f.jitter_ms))
+            out.append((tick_of(t, dt), max(1, round(ms / 1e3 / dt)), ms / 1e3))
+            if f.every is None:
+                break
+            i += 1
+            t = f.at + i * f.every
+    out.sort()
+    return out
 
 
 def tick_of(t: float, dt: float) -> int:
@@ -750,7 +819,8 @@ def check_faults(topology: Topology) -> None:
                     where, f"link {e!r} is in no edge set, it never carries messages",
                     f"use one of {known} or \"*\"", index=n)
         robots: Iterable[str] = ()
-        if isinstance(f, CrashFault | ImpulseFault):
+        if isinstance(f, CrashFault | ImpulseFault) or (
+                isinstance(f, StallFault) and f.robot != PLANT):
             robots = (f.robot,)
         elif isinstance(f, LateralFault | ChaosFault) and f.robots != "*":
             robots = f.robots

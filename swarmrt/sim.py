@@ -13,7 +13,9 @@ here, Zenoh there), so both give the same record byte for byte. One tick k:
 Faults: network faults go through :class:`~swarmrt.linkfault.FaultyLinks` (the nodes' link filter,
 built from ``topology.faults`` unless a ``link_filter`` is passed), pose disturbances through
 :meth:`~swarmrt.plant.Plant.disturb` at the start of each tick; ``crash`` faults need processes
-(``swarmrt up``) and are refused here. ``summary.json["faults"]`` has the counters.
+(``swarmrt up``) and are refused here; ``stall`` faults of a robot are the tick protocol's
+(:mod:`swarmrt.tick.robot`: the same as in ``up --clock lockstep``), a stall of the plant
+changes nothing in a lockstep record. ``summary.json["faults"]`` has the counters.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from typing import Any
 from swarmrt.agent import Output, make_agent
 from swarmrt.bus import MemoryBus
 from swarmrt.control.kinematics import Pose
-from swarmrt.faults import PROCESS_KINDS
+from swarmrt.faults import PROCESS_KINDS, stall_windows
 from swarmrt.linkfault import FaultyLinks, fault_summary, link_counters
 from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.plant import Plant
@@ -84,8 +86,10 @@ def run_sim(
     recorder = Recorder(run_dir, topology, diag_keys_by_robot(topology, base_dir))
     dt, ticks = topology.sim.dt, topology.ticks
     on_row = _row_hook(bus, plant, dt, ticks, progress, on_tick)
-    ticker = PlantTicker(plant, recorder, bus, ids, dt, ticks, on_row=on_row)
-    robots = [RobotTicker(nodes[rid], bus, "lockstep") for rid in ids]
+    ticker = PlantTicker(plant, recorder, bus, ids, dt, ticks, on_row=on_row,
+                         cmd_timeout=topology.sim.cmd_timeout_ticks)
+    robots = [RobotTicker(nodes[rid], bus, "lockstep", stalls=stall_windows(topology, rid))
+              for rid in ids]
     ticker.subscribe()
     for r in robots:
         r.subscribe()

@@ -68,12 +68,25 @@ class _Strict(BaseModel):
 
 
 class SimSection(_Strict):
-    """``[sim]``: sampling time Ts [s], run length [s], seed, and the plant's integrator."""
+    """``[sim]``: sampling time Ts [s], run length [s], seed, and the plant's integrator.
+
+    The two watchdogs of a real base (in ticks of Ts; they act in real time, and on ``stall``
+    faults in lockstep, never on a lockstep run without stalls):
+
+    * ``cmd_timeout_ticks`` — the plant holds each robot's latest command (zero-order hold) for
+      at most this many ticks after the tick it was computed for; an older command stops that
+      robot (v = ω = 0) until a newer one arrives (a ``cmd_vel`` watchdog);
+    * ``pose_timeout_ticks`` — a robot that has heard no pose for this long (wall time,
+      ``pose_timeout_ticks · Ts``) commands (0, 0) and steps again, over the time that passed,
+      when poses return.
+    """
 
     dt: Annotated[float, Strict(), Field(gt=0.0, le=1.0)] = 0.01
     duration: Annotated[float, Strict(), Field(gt=0.0, le=86400.0)] = 60.0
     seed: Annotated[int, Strict(), Field(ge=0, lt=2**63)] = 0
     integrator: Literal["euler", "arc"] = "euler"
+    cmd_timeout_ticks: Annotated[int, Strict(), Field(ge=1, le=100_000)] = 5
+    pose_timeout_ticks: Annotated[int, Strict(), Field(ge=1, le=100_000)] = 5
 
 
 class ReferenceSection(_Strict):

@@ -9,7 +9,9 @@ which robots are gone, watches for stalls and publishes the counters.
 Real time: tick on wall time at 1/dt, from the moment every robot has answered tick 0 (its
 pose is published again every 0.2 s to a robot that has not: on a lossy link the pose or the
 answer may be lost); a command of tick k that has not arrived when tick k+1 is due is a
-*deadline miss*, and the plant holds the robot's last command.
+*deadline miss*, and the plant holds the robot's latest command (zero-order hold) for at most
+``[sim] cmd_timeout_ticks`` ticks: an older one stops the robot (a ``cmd_vel`` watchdog). A tick
+more than SLIP_TICKS late moves the clock (the wall time lost is not replayed in a burst).
 
 Expected robots: all of them at the start (the plant waits for every robot's liveliness token
 and the supervisor's before tick 0, up to ``--start-timeout`` seconds, then fails naming who is
@@ -47,6 +49,7 @@ from typing import Any
 from swarmrt import keys, messages
 from swarmrt.agent import Output
 from swarmrt.bus import CONTROL, Message, Topic
+from swarmrt.faults import PLANT, stall_windows
 from swarmrt.plant import Plant
 from swarmrt.recorder import Recorder, diag_keys_by_robot
 from swarmrt.runtime.histogram import Histogram
@@ -66,7 +69,14 @@ from swarmrt.runtime.zconfig import (
     report_failure,
     unreliable_links,
 )
-from swarmrt.tick.plant import NO_ESTIMATE, PlantTicker, apply_commands, publish_tick
+from swarmrt.tick.plant import (
+    NO_ESTIMATE,
+    PlantTicker,
+    apply_commands,
+    command_age,
+    publish_tick,
+)
+from swarmrt.tick.robot import POSE_TIMEOUT
 from swarmrt.topology import Topology, load_topology
 
 EXIT_START_TIMEOUT = 3
@@ -80,6 +90,8 @@ def no_space(failures: list[BaseException]) -> bool:
     return any(isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT)
                for e in failures)
 DEFAULT_STALL_TIMEOUT_S = 120.0
+#: real time: a tick this many ticks late moves the plant's clock instead of being caught up
+SLIP_TICKS = 3
 FIRST_POSE_RESEND_S = 0.2  # real time: tick 0's pose again to a robot that has not answered it
 SUPERVISOR = "supervisor"  # its liveliness token's name (keys.alive(run, "supervisor"))
 
@@ -124,6 +136,12 @@ class PlantProcess:
             "deadline_misses": 0,
             "deadline_misses_by_robot": dict.fromkeys(self.ids, 0),
             "first_pose_resent": 0,
+            # real time: ticks a robot was stopped by the cmd_vel watchdog (its latest command
+            # older than [sim] cmd_timeout_ticks), and the wall time the plant did not replay
+            "watchdog_stops": 0,
+            "watchdog_stops_by_robot": {},
+            "clock_slips": 0,
+            "slipped_s": 0.0,
             # robot → ticks recorded without its command (its process gone), and the first such
             # tick of its latest loss
             "absent_ticks_by_robot": dict.fromkeys(self.ids, 0),
@@ -299,7 +317,9 @@ class PlantProcess:
         last_stats = time.monotonic()
         dt, ticks = self.topology.sim.dt, self.topology.ticks
         ticker = PlantTicker(self.plant, recorder, self.bus, self.ids, dt, ticks,
-                             counters=self.counters)
+                             counters=self.counters,
+                             cmd_timeout=self.topology.sim.cmd_timeout_ticks,
+                             sleeps={k: secs for k, _, secs in stall_windows(self.topology, PLANT)})
         with self._lock:
             ticker.expected = set(self.expected)
             self.ticker = ticker
@@ -347,15 +367,25 @@ class PlantProcess:
     # -- real time ---------------------------------------------------------------------------
 
     def _run_realtime(self, recorder: Recorder) -> bool:
-        """Tick k is due at start + k·dt. At that moment the commands of tick k−1 that arrived
-        are applied (a robot whose command did not arrive is a deadline miss and keeps its last
-        command), row k−1 is recorded, the plant integrates and publishes the poses of tick k.
-        ``start`` is the moment every expected robot has answered tick 0 (at most
-        ``start_timeout`` s after tick 0 went out): the first answer is a start-up, not a tick."""
+        """Tick k is due at start + k·dt. At that moment each robot's latest command is applied
+        (zero-order hold: a robot whose command of tick k−1 did not arrive is a deadline miss and
+        drives with the newest command it sent), unless that command is ``cmd_timeout_ticks``
+        ticks old or older: the ``cmd_vel`` watchdog then stops the robot (v = ω = 0) until a
+        newer one arrives. Row k−1 is recorded (the commands as applied), the plant integrates
+        and publishes the poses of tick k. ``start`` is the moment every expected robot has
+        answered tick 0 (at most ``start_timeout`` s after tick 0 went out): the first answer is
+        a start-up, not a tick. A tick that comes more than :data:`SLIP_TICKS` ticks late (the
+        plant was stopped or starved of CPU) moves the clock: the plant's world does not replay
+        the wall time it lost in a burst of ticks (counted ``clock_slips``, ``slipped_s``)."""
         dt, ticks = self.topology.sim.dt, self.topology.ticks
+        timeout = self.topology.sim.cmd_timeout_ticks
+        sleeps = {k: secs for k, _, secs in stall_windows(self.topology, PLANT)}
+        slip_s = SLIP_TICKS * dt
         start = time.perf_counter() + 0.05
         last_stats = time.monotonic()
-        misses = self.counters["deadline_misses_by_robot"]
+        c = self.counters
+        misses = c["deadline_misses_by_robot"]
+        stops = c["watchdog_stops_by_robot"]
         latest: dict[str, Output | None] = dict.fromkeys(self.ids)
         arrived_k: dict[str, int] = {}
         prev_poses = dict(self.plant.poses)
@@ -366,25 +396,38 @@ class PlantProcess:
                 self._drain_realtime(due - now, latest, arrived_k, sent_at, k - 1)
             self._drain_realtime(0.0, latest, arrived_k, sent_at, k - 1)
             if k > 0:
-                self.tick_jitter_ms.add((time.perf_counter() - due) * 1e3)
+                late = time.perf_counter() - due
+                self.tick_jitter_ms.add(late * 1e3)
+                if late > slip_s:
+                    start += late
+                    c["clock_slips"] += 1
+                    c["slipped_s"] += late
                 fresh: dict[str, Output | None] = {}
+                stopped: list[str] = []
                 for rid in self.ids:
-                    on_time = arrived_k.get(rid, -1) >= k - 1
-                    if rid in self.expected and not on_time:
+                    got = arrived_k.get(rid, -1)
+                    out = latest[rid] if rid in self.expected else None
+                    if rid in self.expected and got < k - 1:
                         misses[rid] += 1
-                        self.counters["deadline_misses"] += 1
-                    fresh[rid] = latest[rid] if on_time else None
+                        c["deadline_misses"] += 1
+                    if out is not None and (k - 1 - got) + command_age(out) >= timeout:
+                        stopped.append(rid)
+                        stops[rid] = stops.get(rid, 0) + 1
+                        c["watchdog_stops"] += 1
+                        out = Output(cmd=(0.0, 0.0), publish=NO_ESTIMATE, diag=out.diag)
+                    fresh[rid] = out
                 # a robot no longer expected (its process is gone) drives with (0, 0): its row
                 # says unknown (nan), as in lockstep, not the last command it sent
-                recorder.write(k - 1, prev_poses,
-                               {r: latest[r] if r in self.expected else None for r in self.ids})
-                self.counters["ticks"] = k
+                recorder.write(k - 1, prev_poses, fresh)
+                c["ticks"] = k
                 if k - 1 == ticks:
                     break
-                apply_commands(self.plant, fresh, self.expected)
+                apply_commands(self.plant, fresh, self.expected, stopped)
                 self.plant.advance()
             if self.stop.is_set():
                 return False
+            if k in sleeps:  # a ``stall plant`` fault: the process really sleeps
+                time.sleep(sleeps[k])
             self.plant.disturb(k)
             prev_poses = dict(self.plant.poses)
             sent_at = time.perf_counter()
@@ -435,7 +478,12 @@ class PlantProcess:
                 _, m, arrived_at = payload
                 rid = m["id"]
                 self.counters["received"] += 1
-                if arrived_k.get(rid, -1) < m["k"] <= newest:
+                if (m["k"] == arrived_k.get(rid, -1) and m["diag"].get(POSE_TIMEOUT)
+                        and rid in self.expected):
+                    # the robot heard no pose for its pose timeout and commands (0, 0) until
+                    # poses return (swarmrt.tick.robot): held as its latest command
+                    latest[rid] = Output(cmd=m["u"], publish=NO_ESTIMATE, diag=m["diag"])
+                elif arrived_k.get(rid, -1) < m["k"] <= newest:
                     arrived_k[rid] = m["k"]
                     self.expected.add(rid)
                     latest[rid] = Output(cmd=m["u"], publish=NO_ESTIMATE, diag=m["diag"])

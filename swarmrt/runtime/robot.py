@@ -37,6 +37,7 @@ from typing import Any
 from swarmrt import keys, messages
 from swarmrt.agent import make_agent
 from swarmrt.bus import CONTROL, Message, Topic, cmd_topic, estimate_topic
+from swarmrt.faults import stall_windows
 from swarmrt.linkfault import FaultyLinks, counters_to_wire
 from swarmrt.node import LinkFilter, RobotNode
 from swarmrt.runtime.histogram import Histogram
@@ -206,7 +207,8 @@ class RobotProcess:
             fail = report_failure(f"robot {rid}", self.stop, self.failures)
             bus = ZenohBus(session, run, self.zopts, self._lock, self.counters,
                            lambda: self._closing, fail, self._measure)
-            self.ticker = ticker = RobotTicker(self.node, bus, self.clock, rejoin=self.rejoin)
+            self.ticker = ticker = RobotTicker(self.node, bus, self.clock, rejoin=self.rejoin,
+                                               stalls=stall_windows(self.topology, rid))
             ticker.counters.update(self.counters)
             self.counters = bus.counters = ticker.counters
             # publishers first: a sample may be handled (and the agent step) as soon as its
@@ -246,10 +248,18 @@ class RobotProcess:
         publishes the counters and retries a step that waits for time (a rejoin listening)."""
         assert self.ticker is not None
         next_stats = time.monotonic() + STATS_EVERY_S
-        while not self.stop.wait(MAIN_WAKE_S):
+        sim = self.topology.sim
+        # real time: the pose watchdog ([sim] pose_timeout_ticks of wall time without a pose
+        # commands (0, 0)) is checked four times per timeout
+        pose_timeout = sim.pose_timeout_ticks * sim.dt
+        realtime = self.clock == "realtime"
+        wake = min(MAIN_WAKE_S, pose_timeout / 4) if realtime else MAIN_WAKE_S
+        while not self.stop.wait(wake):
             with self._lock:
                 self.ticker.try_step()
                 now = time.monotonic()
+                if realtime:
+                    self.ticker.pose_watchdog(pose_timeout, self.topology.ticks, now)
                 if now >= next_stats:
                     self._publish_stats(final=False)
                     next_stats = now + STATS_EVERY_S

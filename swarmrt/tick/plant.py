@@ -42,15 +42,52 @@ def publish_tick(bus: Bus, k: int, t: float, poses: Mapping[str, tuple[float, fl
         publish(("pose", rid), {"kind": "pose", "id": rid, "k": k, "t": t, "pose": poses[rid]})
 
 
-def apply_commands(plant: Plant, fresh: Mapping[str, Output | None], expected: set[str]) -> None:
+#: ``diag`` key of a command that was not computed for the tick it answers: the robot was
+#: stalled and repeats its last command (lockstep, ``stall`` faults); the value is its age in
+#: ticks. Not an agent's diagnostic: the record has no column for it.
+HELD = "held"
+
+
+def command_age(out: Output) -> int:
+    """Ticks since the command ``out`` was computed, as its sender says (0: for this tick)."""
+    age = out.diag.get(HELD)
+    return 0 if age is None else int(age)
+
+
+def apply_commands(plant: Plant, fresh: Mapping[str, Output | None], expected: set[str],
+                   stopped: Iterable[str] = ()) -> None:
     """The commands the plant integrates over the next tick, the one rule of both clocks: a
     robot's command of this tick is applied; with none, a robot whose process is gone drives
-    with (0, 0) (a motor watchdog) and one that is still expected keeps its last command."""
+    with (0, 0) (a motor watchdog) and one that is still expected keeps its last command
+    (zero-order hold). A robot in ``stopped`` (its command is older than the ``cmd_vel``
+    watchdog allows, ``[sim] cmd_timeout_ticks``) drives with (0, 0)."""
     for rid, out in fresh.items():
         if out is not None:
             plant.set_command(rid, *out.cmd)
         elif rid not in expected:
             plant.set_command(rid, 0.0, 0.0)
+    for rid in stopped:
+        plant.set_command(rid, 0.0, 0.0)
+
+
+def watchdog(outs: Mapping[str, Output | None], timeout: int,
+             counters: dict[str, Any]) -> tuple[Mapping[str, Output | None], list[str]]:
+    """Lockstep's ``cmd_vel`` watchdog: a command held for ``timeout`` ticks or more (a stalled
+    robot's, :data:`HELD`) stops its robot. Returns the outputs as applied (and recorded:
+    v = ω = 0 for a stopped robot) and the stopped robots; counts ``watchdog_stops`` per robot."""
+    stopped = [rid for rid, o in outs.items()
+               if o is not None and o.diag and command_age(o) >= timeout]
+    if not stopped:
+        return outs, stopped
+    by = counters["watchdog_stops_by_robot"]
+    applied = dict(outs)
+    for rid in stopped:
+        o = outs[rid]
+        assert o is not None
+        applied[rid] = Output(cmd=(0.0, 0.0), publish=o.publish, diag=o.diag)
+        by[rid] = by.get(rid, 0) + 1
+    counters["watchdog_stops"] += len(stopped)
+    return applied, stopped
 
 
 class PlantTicker:
@@ -60,13 +97,18 @@ class PlantTicker:
     def __init__(self, plant: Plant, recorder: Recorder, bus: Bus, ids: Iterable[str],
                  dt: float, ticks: int,
                  on_row: Callable[[int, Mapping[str, Output | None]], None] | None = None,
-                 counters: dict[str, Any] | None = None):
+                 counters: dict[str, Any] | None = None, cmd_timeout: int = 5,
+                 sleeps: Mapping[int, float] | None = None):
         self.plant = plant
         self.recorder = recorder
         self.bus = bus
         self.ids = list(ids)
         self.dt = dt
         self.ticks = ticks
+        self.cmd_timeout = cmd_timeout  # ticks ([sim] cmd_timeout_ticks): see watchdog()
+        # tick → seconds the host sleeps before it begins that tick (``stall plant`` faults, in
+        # the plant process; the simulator passes none: a lockstep record does not change)
+        self.sleeps = dict(sleeps or {})
         self.on_row = on_row  # after row k is recorded (progress, monitors)
         self.expected: set[str] = set(self.ids)
         self.finished = False  # the last tick is recorded
@@ -85,7 +127,9 @@ class PlantTicker:
                            ("absent_ticks_by_robot", dict.fromkeys(self.ids, 0)),
                            ("lost_at_tick", {}),
                            # robot → second commands of a tick that differ from the first (kept)
-                           ("conflicts", {})):
+                           ("conflicts", {}),
+                           # ticks a robot was stopped by the cmd_vel watchdog (held commands)
+                           ("watchdog_stops", 0), ("watchdog_stops_by_robot", {})):
             self.counters.setdefault(key, value)
 
     def subscribe(self) -> None:
@@ -96,6 +140,8 @@ class PlantTicker:
 
     def begin(self, k: int) -> None:
         """Start tick k: disturbances, then the clock and every pose of tick k."""
+        if k in self.sleeps:
+            time.sleep(self.sleeps[k])
         self.began_at = time.monotonic()
         self.k = k
         self.got = set()
@@ -163,7 +209,8 @@ class PlantTicker:
     def finish(self) -> None:
         """Record and integrate every tick whose expected commands are all in; begin the next."""
         while not (self.finished or self.halted) and self.expected <= self.got:
-            k, outs = self.k, self.outs
+            k = self.k
+            outs, stopped = watchdog(self.outs, self.cmd_timeout, self.counters)
             self.recorder.write(k, self.plant.poses, outs)
             self.counters["ticks"] = k + 1
             absent = self.counters["absent_ticks_by_robot"]
@@ -175,6 +222,6 @@ class PlantTicker:
             if k == self.ticks:
                 self.finished = True
                 return
-            apply_commands(self.plant, outs, self.expected)
+            apply_commands(self.plant, outs, self.expected, stopped)
             self.plant.advance()
             self.begin(k + 1)

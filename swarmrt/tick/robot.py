@@ -16,6 +16,20 @@ in-process simulator (on :class:`~swarmrt.bus.MemoryBus`); only the bus differs.
 
 Before its first step a robot publishes its initial message as tick k−1 (tick −1 at the start).
 
+Stalls (``stall`` faults, :func:`swarmrt.faults.stall_windows`): in lockstep, a robot whose
+tick falls in a stall does not step its agent: it repeats its last estimate (as the message of
+this tick, so that its neighbours need not wait for ever) and its last command, marked
+:data:`~swarmrt.tick.plant.HELD` with its age in ticks, so that the plant's ``cmd_vel``
+watchdog stops it as a real base would; its next step is told the ticks that passed
+(``Observation.steps``). The same in ``sim`` and in ``up --clock lockstep``: the records are
+byte-identical. In real time the robot really sleeps for the stall's length (it holds its lock:
+nothing is handled meanwhile), then steps on the pose it was handed.
+
+Pose watchdog (real time, :meth:`RobotTicker.pose_watchdog`): a robot that has heard no pose for
+``[sim] pose_timeout_ticks`` ticks of wall time commands (0, 0) — a command of its last tick
+marked :data:`POSE_TIMEOUT` — and steps again when poses return (``pose_resyncs``), over the
+ticks that passed.
+
 Stale input (counted ``dropped_stale``, never fatal): at most one message per (source, tick) is
 accepted, the first, so a duplicate or an older tick is dropped; so is an estimate more than one
 tick ahead of the newest pose this robot has seen (a neighbour can be at most one tick ahead:
@@ -41,6 +55,10 @@ from swarmrt.bus import Bus, Message, Topic, cmd_topic, estimate_topic, pose_top
 from swarmrt.node import RobotNode
 
 REJOIN_WAIT_S = 1.0
+#: ``diag`` key of the (0, 0) command a robot sends when it hears no pose (pose watchdog)
+POSE_TIMEOUT = "pose_timeout"
+#: the latest pose-watchdog delays kept in the counters (``pose_timeout_after_ms``)
+KEEP_TIMEOUTS = 32
 
 
 class ForgeryError(RuntimeError):
@@ -50,7 +68,8 @@ class ForgeryError(RuntimeError):
 class RobotTicker:
     """The tick logic of robot ``node.id``. Not thread-safe: the host serialises the calls."""
 
-    def __init__(self, node: RobotNode, bus: Bus, clock: str = "lockstep", rejoin: bool = False):
+    def __init__(self, node: RobotNode, bus: Bus, clock: str = "lockstep", rejoin: bool = False,
+                 stalls: list[tuple[int, int, float]] | None = None):
         self.node = node
         self.id = node.id
         self.bus = bus
@@ -63,8 +82,15 @@ class RobotTicker:
         self._live: list[str] | None = None  # the expected in-neighbours (None: to be listed)
         self.counters: dict[str, Any] = {
             "sent": 0, "received": 0, "dropped_stale": 0, "ticks": 0, "answered_again": 0,
-            "gaps": 0, "conflicts": {},
+            "gaps": 0, "conflicts": {}, "stalls": 0, "stalled_ticks": 0, "pose_timeouts": 0,
+            "pose_resyncs": 0, "pose_timeout_after_ms": [],
         }
+        # stall faults: (first tick, ticks, seconds), in order; the index of the next one
+        self.stalls = list(stalls or [])
+        self._stall_i = 0
+        self._last_out: tuple[tuple[float, ...], Message] | None = None  # (estimate, cmd) sent
+        self._pose_wall: float | None = None  # monotonic time of the newest pose accepted
+        self._zeroed = False  # the pose watchdog commanded (0, 0); cleared by the next pose
         self._pose_topic = pose_topic(self.id)
         self._est_topic = estimate_topic(self.id)
         self._cmd_topic = cmd_topic(self.id)
@@ -122,6 +148,10 @@ class RobotTicker:
         self.counters["received"] += 1
         self._pose_k = k
         self._pose_seen = (m["t"], m["pose"])
+        self._pose_wall = time.monotonic()
+        if self._zeroed:
+            self._zeroed = False
+            self.counters["pose_resyncs"] += 1
         if hold:
             self._held = (k, m["t"], m["pose"])
         else:
@@ -213,6 +243,12 @@ class RobotTicker:
                 live = self._live = [j for j, e in self.expected.items() if e]
             if not self.node.complete(k, live):
                 return False
+        stall = self._stall(k)
+        if stall is not None and self._last_out is not None:
+            if self.lockstep:
+                self._hold(k)
+                return True
+            time.sleep(stall[2])  # real time: the process really sleeps
         try:
             out = self.node.step(k, t, pose)
         except Exception as exc:
@@ -222,10 +258,65 @@ class RobotTicker:
         self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k,
                                            "z": out.publish})
         cmd = {"kind": "cmd", "id": self.id, "k": k, "u": out.cmd, "diag": out.diag}
+        self._last_out = (out.publish, cmd)
         if k == 0:
             self._first_cmd = cmd
         self.bus.publish(self._cmd_topic, cmd)
         c = self.counters
         c["sent"] += 2
         c["ticks"] += 1
+        return True
+
+    # -- stalls and the pose watchdog ------------------------------------------------------------
+
+    def _stall(self, k: int) -> tuple[int, int, float] | None:
+        """The stall tick k falls in (None: none). In real time each stall is slept once."""
+        stalls, i = self.stalls, self._stall_i
+        while i < len(stalls) and k >= stalls[i][0] + stalls[i][1]:
+            i += 1  # over (real time may have skipped it)
+        self._stall_i = i
+        if i == len(stalls) or k < stalls[i][0]:
+            return None
+        w = stalls[i]
+        if not self.lockstep:
+            self._stall_i = i + 1
+            self.counters["stalls"] += 1
+        elif k == w[0]:
+            self.counters["stalls"] += 1
+        return w
+
+    def _hold(self, k: int) -> None:
+        """Lockstep, tick k stalled: the last estimate and command again, the command marked
+        held with its age (ticks since it was computed), the agent not stepped."""
+        from swarmrt.tick.plant import HELD
+
+        assert self._last_out is not None
+        z, cmd = self._last_out
+        age = k - cmd["k"]
+        self._pending, self._held = self._held, None
+        self._last_k = k
+        self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k, "z": z})
+        self.bus.publish(self._cmd_topic, {"kind": "cmd", "id": self.id, "k": k, "u": cmd["u"],
+                                           "diag": {**cmd["diag"], HELD: float(age)}})
+        c = self.counters
+        c["sent"] += 2
+        c["stalled_ticks"] += 1
+
+    def pose_watchdog(self, timeout_s: float, last_tick: int, now: float | None = None) -> bool:
+        """Real time: no pose for ``timeout_s`` (and the run not at its end, ``last_tick``):
+        command (0, 0) once, until poses return. True when it did."""
+        if (self.lockstep or self._zeroed or self._pose_wall is None or self._last_out is None
+                or (self._pose_k is not None and self._pose_k >= last_tick)):
+            return False
+        now = time.monotonic() if now is None else now
+        if now - self._pose_wall <= timeout_s:
+            return False
+        self._zeroed = True
+        self.bus.publish(self._cmd_topic, {"kind": "cmd", "id": self.id, "k": self._last_k,
+                                           "u": (0.0, 0.0), "diag": {POSE_TIMEOUT: 1.0}})
+        c = self.counters
+        c["sent"] += 1
+        c["pose_timeouts"] += 1
+        c["pose_timeout_after_ms"] = [*c["pose_timeout_after_ms"],
+                                      round((now - self._pose_wall) * 1e3, 2)][-KEEP_TIMEOUTS:]
         return True
