@@ -191,6 +191,32 @@ def convergence_time(t: np.ndarray, e: np.ndarray, threshold: float) -> float | 
     return float(t[0]) if len(idx) == 0 else float(t[idx[-1] + 1])
 
 
+def after_settling(t: np.ndarray, e: np.ndarray, threshold: float = 1.0,
+                   hold_s: float = 1.0) -> dict[str, Any]:
+    """How ``e`` behaves once it first settled: the first time it stayed below ``threshold`` for
+    ``hold_s`` s (``settled_s``, None: never), then its largest value (``late_max``), how often it
+    rose above the threshold again (``excursions``) and for how long in all (``above_s``)."""
+    below = e < threshold  # nan counts as above
+    n = len(e)
+    if n < 2:
+        return {"settled_s": None, "late_max": None, "excursions": 0, "above_s": 0.0}
+    dt = float(t[1] - t[0])
+    need = max(1, round(hold_s / dt))
+    run = 0
+    first = None
+    for i in range(n):
+        run = run + 1 if below[i] else 0
+        if run >= need:
+            first = i - need + 1
+            break
+    if first is None:
+        return {"settled_s": None, "late_max": None, "excursions": 0, "above_s": 0.0}
+    tail = below[first:]
+    rises = int(np.count_nonzero(tail[:-1] & ~tail[1:]))
+    return {"settled_s": float(t[first]), "late_max": float(np.nanmax(e[first:])),
+            "excursions": rises, "above_s": float(np.count_nonzero(~tail) * dt)}
+
+
 def shape_error(ts: dict[str, np.ndarray], topology: Topology) -> np.ndarray:
     """Distortion of the followers' formation, wherever it is [m]:
     s(t) = max over follower pairs (i, j) of |(p_i − p_j) − (Δ_i − Δ_j)|.
