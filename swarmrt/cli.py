@@ -654,7 +654,10 @@ def up(
             console.print(
                 f"real time: deadline misses {rt.get('deadline_misses')} "
                 f"({100 * (rt.get('deadline_miss_rate') or 0):.3f} %), tick jitter p50 "
-                f"{j.get('p50', float('nan')):.3f} ms, p99 {j.get('p99', float('nan')):.3f} ms",
+                f"{j.get('p50', float('nan')):.3f} ms, p99 {j.get('p99', float('nan')):.3f} ms; "
+                f"cmd_vel watchdog stops {rt.get('watchdog_stops')}, clock slips "
+                f"{rt.get('clock_slips')} ({rt.get('slipped_s') or 0:.2f} s), pose timeouts "
+                f"{rt.get('pose_timeouts')}",
                 highlight=False,
             )
         if topo.faults:

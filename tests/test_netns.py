@@ -7,16 +7,19 @@ a Zenoh client of the router's address. The plant is started last, once every ro
 
 * lockstep: the record is byte-identical to the in-process simulator's (which `swarmrt up`
   equals, tests/test_up.py);
-* real time: the leader's RMSE within REALTIME_RMSE_TOL of a local real-time `swarmrt up`, and
-  link R2->R3 loses nothing. The followers are *not* compared: their RMSE depends on which
-  ticks miss their deadline (a held command), and two local real-time runs of 6 s already
-  differ by up to 7.6× (measured: R3 70.8 with 0 % misses vs 9.29 with 11.9 %); the leader,
-  which hears nobody, agrees to 0.05 % between those two runs;
+* real time: across the namespaces and locally alike, properties that survive a loaded host
+  (issue 13), never a match of two real-time runs (a 2 % match of the leader's RMSE failed at
+  load average ≈ 25): every tick recorded, E bounded by the lockstep run's E_max (the start
+  transient) times REALTIME_E_FACTOR, the leader's RMSE within REALTIME_RMSE_FACTOR of the
+  lockstep run's, the counters consistent (deadline misses ≤ ticks, every robot stepped), and
+  link R2->R3 loses nothing;
 * 30 % packet loss on R3's input (nftables `numgen random mod 100 < 30 drop`, inside r3's
   namespace), R3 on Zenoh's UDP transport: swarmrt's measured drop fraction of link R2->R3
   (1 − estimates that reached R3 / estimates R2 published) is 0.30 ± 0.05, as is the one of the same
   fault injected by swarmrt's own fault injector (`loss links=R2->R3 rate=0.3`); R3's commands
-  all reach the plant (its deadline misses are the lost poses, 0.30 ± 0.10) and the run starts
+  all reach the plant (its deadline misses are the lost poses, on top of the misses the host's
+  load causes every robot: 1 − (1 − m)(1 − 0.30) ± 0.10, m = the other robots' mean miss rate)
+  and the run starts
   without waiting out a lost first pose (tests/test_lossy_links.py);
 * the same loss with R3 on TCP: the loss becomes latency — R2->R3's wall-clock latency (robot
   stats ``wall_latency_ms``) grows by hundreds of ms (retransmissions). Whether messages are also
@@ -25,7 +28,8 @@ a Zenoh client of the router's address. The plant is started last, once every ro
   0 (five times), 0.22, 0.40 and 0.69 (the last in CI), with the code before and after the
   run-to-completion change alike, so the test reports the drop and does not bound it;
 * a userspace relay (tests/netrelay.py) delaying R3's TCP link by 100 ms each way: R2->R3's
-  measured latency is 100 ms (+ the undelayed baseline), within RELAY_TOL_MS.
+  measured latency is at least 100 ms (less RELAY_TOL_MS) and at most 100 ms + the undelayed
+  baseline's p99 + RELAY_TOL_MS (a loaded host adds its scheduling delay to both runs).
 """
 
 from __future__ import annotations
@@ -55,7 +59,8 @@ LOSS_PERCENT = 30
 LOSS_TOL = 0.05
 RELAY_MS = 100.0
 RELAY_TOL_MS = 15.0
-REALTIME_RMSE_TOL = 0.02  # relative, the leader's RMSE (two local real-time runs: 0.05 %)
+REALTIME_E_FACTOR = 1.5  # real time: E_max at most this × the lockstep run's (the start transient)
+REALTIME_RMSE_FACTOR = 2.0  # real time: the leader's RMSE within this factor of lockstep's
 
 pytestmark = [pytest.mark.processes, pytest.mark.slow]
 
@@ -235,22 +240,40 @@ def realtime_baseline(lab, tmp_path_factory) -> NetRun:
     return _run_across(lab, tmp_path_factory.mktemp("rt"), "realtime", 4.0)
 
 
-def test_realtime_across_namespaces_matches_local(realtime_baseline, tmp_path):
+def _check_realtime(run_summary: dict, ref: dict, ticks: int, what: str) -> None:
+    """Properties of a real-time run that hold on a loaded host (module docstring)."""
+    assert run_summary["recorded_ticks"] == ticks + 1, what
+    assert run_summary["E_max"] <= REALTIME_E_FACTOR * ref["E_max"], (what, run_summary["E_max"])
+    a, b = run_summary["robots"]["R0"]["rmse_position"], ref["robots"]["R0"]["rmse_position"]
+    assert b / REALTIME_RMSE_FACTOR <= a <= REALTIME_RMSE_FACTOR * b, (what, a, b)
+    plant = run_summary["processes"]["plant"]
+    assert plant["ticks"] == ticks + 1, what
+    assert 0 <= plant["deadline_misses"] <= plant["ticks"] * 4, what
+    for rid in ("R0", "R1", "R2", "R3"):
+        r = run_summary["processes"][rid]
+        assert 0 < r["ticks"] <= ticks + 1, (what, rid, r["ticks"])
+        assert plant["deadline_misses_by_robot"][rid] <= plant["ticks"], (what, rid)
+
+
+def test_realtime_across_namespaces_holds_like_local(realtime_baseline, tmp_path):
     net = realtime_baseline
     topo = load_topology(TRIANGLE, ["sim.duration=4.0"])
+    ref = run_sim(topo, tmp_path / "sim").summary
     local = run_up(topo, TRIANGLE, tmp_path / "local",
                    UpOptions(clock="realtime", overrides=("sim.duration=4.0",)))
     assert local.error is None, local.error
-    assert net.summary["recorded_ticks"] == local.summary["recorded_ticks"] == topo.ticks + 1
-    a = net.summary["robots"]["R0"]["rmse_position"]
-    b = local.summary["robots"]["R0"]["rmse_position"]
-    assert abs(a - b) <= REALTIME_RMSE_TOL * b, (a, b)
     drop, lat = _link(net)
-    print(f"real time across namespaces: R0 RMSE {a:.4f} vs local {b:.4f}; deadline misses "
+    print(f"real time across namespaces: R0 RMSE {net.summary['robots']['R0']['rmse_position']:.4f}"
+          f" vs local {local.summary['robots']['R0']['rmse_position']:.4f} (lockstep "
+          f"{ref['robots']['R0']['rmse_position']:.4f}); E_max {net.summary['E_max']:.2f} / "
+          f"{local.summary['E_max']:.2f} (lockstep {ref['E_max']:.2f}); deadline misses "
           f"{net.summary['realtime']['deadline_miss_rate']:.4f} vs "
           f"{local.summary['realtime']['deadline_miss_rate']:.4f}; R2->R3 drop {drop:.4f}, "
           f"latency {_fmt(lat)}")
-    assert drop <= 0.01 and lat["p50"] < 10.0, (drop, lat)
+    _check_realtime(net.summary, ref, topo.ticks, "across namespaces")
+    _check_realtime(local.summary, ref, topo.ticks, "local")
+    assert drop <= 0.01, drop
+    assert lat["n"] > 0
 
 
 def test_udp_loss_is_measured_as_drop_fraction(lab, tmp_path):
@@ -259,18 +282,25 @@ def test_udp_loss_is_measured_as_drop_fraction(lab, tmp_path):
                       before_plant=lambda: lab.drop_input("r3", LOSS_PERCENT))
     drop, _ = _link(run)
     plant = run.final("plant")
-    r3_misses = plant["deadline_misses_by_robot"]["R3"] / plant["ticks"]
+    by = plant["deadline_misses_by_robot"]
+    r3_misses = by["R3"] / plant["ticks"]
+    # what the host's load costs every robot (R0–R2 hear everything): a tick R3 misses is a lost
+    # pose or answer, or a late one as anyone's
+    load = sum(by[r] for r in ("R0", "R1", "R2")) / 3 / plant["ticks"]
+    expect = 1 - (1 - load) * (1 - LOSS_PERCENT / 100)
     print(f"UDP, {LOSS_PERCENT} % input loss: measured drop fraction R2->R3 = {drop:.3f}, "
           f"(R3's input rule dropped {run.nft_dropped} packets); R3's deadline misses "
-          f"{r3_misses:.3f}, tick 0 repeated {plant.get('first_pose_resent')} times; wall time "
+          f"{r3_misses:.3f} (expected {expect:.3f}: the others miss {load:.3f}), tick 0 "
+          f"repeated {plant.get('first_pose_resent')} times; wall time "
           f"{run.summary['wall_time_s']:.1f} s")
     assert abs(drop - LOSS_PERCENT / 100) <= LOSS_TOL, drop
     # R3's commands reach the plant (only R3's input is impaired): it misses the ticks whose pose
     # was lost. Before the processes published with undeclared puts on UDP, 3 runs of 10 lost
     # every command (Zenoh's writer-side filtering waits for a declaration, lost here).
-    assert abs(r3_misses - LOSS_PERCENT / 100) <= 2 * LOSS_TOL, r3_misses
+    assert abs(r3_misses - expect) <= 2 * LOSS_TOL, (r3_misses, expect, load)
     # a lost first pose (or its answer) is asked again, not waited out for --start-timeout
-    assert run.summary["wall_time_s"] < 8.0 + 5.0, run.summary["wall_time_s"]
+    # (--start-timeout is 30 s; a loaded host's clock slips lengthen the run by a few seconds)
+    assert run.summary["wall_time_s"] < 8.0 + 15.0, run.summary["wall_time_s"]
     # the same fault from swarmrt's own injector (lockstep: deterministic, seeded)
     topo = load_topology(TRIANGLE, ["sim.duration=8.0"])
     inj = run_up(topo, TRIANGLE, tmp_path / "inj",
@@ -305,5 +335,8 @@ def test_relay_delay_is_measured_as_latency(lab, tmp_path, realtime_baseline):
     print(f"relay {RELAY_MS:g} ms: drop {drop:.4f}; latency R2->R3 {_fmt(lat)}; "
           f"without relay {_fmt(base)}")
     assert drop <= 0.01, drop
-    assert abs(lat["p50"] - (RELAY_MS + base["p50"])) <= RELAY_TOL_MS, (lat, base)
-    assert abs(lat["mean"] - (RELAY_MS + base["mean"])) <= RELAY_TOL_MS, (lat, base)
+    # the relay's delay is a floor; what the host's load adds shows in the baseline's tail
+    assert RELAY_MS - RELAY_TOL_MS <= lat["p50"] <= RELAY_MS + base["p99"] + RELAY_TOL_MS, \
+        (lat, base)
+    assert RELAY_MS - RELAY_TOL_MS <= lat["mean"] <= RELAY_MS + base["p99"] + RELAY_TOL_MS, \
+        (lat, base)

@@ -376,6 +376,13 @@ class SupervisorProcess:
                 "deadline_miss_rate": plant.get("deadline_miss_rate"),
                 "tick_jitter_ms": plant.get("tick_jitter_ms"),
                 "cmd_latency_ms": plant.get("cmd_latency_ms"),
+                # issue 13: the cmd_vel watchdog's stops, the clock's slips, the robots' pose
+                # timeouts (and the largest delay from a robot's last pose to its (0, 0))
+                "watchdog_stops": plant.get("watchdog_stops"),
+                "clock_slips": plant.get("clock_slips"),
+                "slipped_s": plant.get("slipped_s"),
+                "pose_timeouts": sum(int(self.stats.get(r, {}).get("pose_timeouts") or 0)
+                                     for r in self.topology.robot_ids),
             }
         summary = build_summary(self.run_dir, self.topology, self.topology_path, mode="up",
                                 clock=clock, wall_time_s=wall, complete=complete, extra=extra)
