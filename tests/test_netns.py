@@ -15,8 +15,10 @@ a Zenoh client of the router's address. The plant is started last, once every ro
   link R2->R3 loses nothing;
 * 30 % packet loss on R3's input (nftables `numgen random mod 100 < 30 drop`, inside r3's
   namespace), R3 on Zenoh's UDP transport: swarmrt's measured drop fraction of link R2->R3
-  (1 − estimates that reached R3 / estimates R2 published) is 0.30 ± 0.05, as is the one of the same
-  fault injected by swarmrt's own fault injector (`loss links=R2->R3 rate=0.3`); R3's commands
+  (1 − estimates that reached R3 / estimates R2 published) is 0.30 ± 0.05 (at least 0.25 on a
+  host so loaded that the other robots miss more than 20 % of their deadlines: a starved R3 then
+  loses datagrams in its own socket buffer too), as is the one of the same fault injected by
+  swarmrt's own fault injector (`loss links=R2->R3 rate=0.3`); R3's commands
   all reach the plant (its deadline misses are the lost poses, on top of the misses the host's
   load causes every robot: 1 − (1 − m)(1 − 0.30) ± 0.10, m = the other robots' mean miss rate)
   and the run starts
@@ -57,6 +59,7 @@ HOSTS = {"router": 1, "ctl": 2, "r0": 10, "r1": 11, "r2": 12, "r3": 13}
 PORT, RELAY_PORT = 7447, 7448
 LOSS_PERCENT = 30
 LOSS_TOL = 0.05
+OVERLOADED = 0.2  # the robots' deadline-miss rate above which the host itself drops datagrams
 RELAY_MS = 100.0
 RELAY_TOL_MS = 15.0
 REALTIME_E_FACTOR = 1.5  # real time: E_max at most this × the lockstep run's (the start transient)
@@ -293,7 +296,13 @@ def test_udp_loss_is_measured_as_drop_fraction(lab, tmp_path):
           f"{r3_misses:.3f} (expected {expect:.3f}: the others miss {load:.3f}), tick 0 "
           f"repeated {plant.get('first_pose_resent')} times; wall time "
           f"{run.summary['wall_time_s']:.1f} s")
-    assert abs(drop - LOSS_PERCENT / 100) <= LOSS_TOL, drop
+    # the rule drops 30 % of R3's input: a floor. On a host so loaded that the robots miss
+    # more than OVERLOADED of their deadlines, a starved R3 also loses datagrams in its own
+    # socket buffer (UDP: measured 0.404 with the others missing 56 %, the rule's share 30 %),
+    # so the ceiling is asserted only below that load (and printed always)
+    assert drop >= LOSS_PERCENT / 100 - LOSS_TOL, drop
+    if load < OVERLOADED:
+        assert drop <= LOSS_PERCENT / 100 + LOSS_TOL, (drop, load)
     # R3's commands reach the plant (only R3's input is impaired): it misses the ticks whose pose
     # was lost. Before the processes published with undeclared puts on UDP, 3 runs of 10 lost
     # every command (Zenoh's writer-side filtering waits for a declaration, lost here).
@@ -311,7 +320,8 @@ def test_udp_loss_is_measured_as_drop_fraction(lab, tmp_path):
     injected = c["dropped"] / c["arrived"]
     print(f"swarmrt's injector, rate {LOSS_PERCENT / 100}: drop fraction R2->R3 = {injected:.3f}")
     assert abs(injected - LOSS_PERCENT / 100) <= LOSS_TOL, injected
-    assert abs(injected - drop) <= 2 * LOSS_TOL, (injected, drop)
+    if load < OVERLOADED:
+        assert abs(injected - drop) <= 2 * LOSS_TOL, (injected, drop)
 
 
 def test_tcp_loss_becomes_latency(lab, tmp_path, realtime_baseline):
