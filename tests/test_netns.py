@@ -10,9 +10,9 @@ a Zenoh client of the router's address. The plant is started last, once every ro
 * real time: across the namespaces and locally alike, properties that survive a loaded host
   (issue 13), never a match of two real-time runs (a 2 % match of the leader's RMSE failed at
   load average ≈ 25): every tick recorded, E bounded by the lockstep run's E_max (the start
-  transient) times REALTIME_E_FACTOR, the leader's RMSE within REALTIME_RMSE_FACTOR of the
-  lockstep run's, the counters consistent (deadline misses ≤ ticks, every robot stepped), and
-  link R2->R3 loses nothing;
+  transient) times REALTIME_E_FACTOR (5: a diverging run is 1e3–1e7 ×), the leader's RMSE
+  within REALTIME_RMSE_FACTOR of the lockstep run's, the counters consistent (deadline misses ≤
+  ticks, every robot stepped), and link R2->R3 loses nothing;
 * 30 % packet loss on R3's input (nftables `numgen random mod 100 < 30 drop`, inside r3's
   namespace), R3 on Zenoh's UDP transport: swarmrt's measured drop fraction of link R2->R3
   (1 − estimates that reached R3 / estimates R2 published) is 0.30 ± 0.05 (at least 0.25 on a
@@ -63,7 +63,10 @@ OVERLOADED = 0.2  # the robots' deadline-miss rate above which the host itself d
 RELAY_MS = 100.0
 RELAY_TOL_MS = 15.0
 RELAY_DROP_MAX = 0.05  # what a loaded host may cost the relayed link (see the relay test)
-REALTIME_E_FACTOR = 1.5  # real time: E_max at most this × the lockstep run's (the start transient)
+# real time: E_max at most this × the lockstep run's (the start transient): a diverging run is
+# 1e3–1e7 × (issue 13's table, before its fixes); timing noise alone gave 2.6× in a 60 s run at
+# load average ≈ 24 (263.5 against 102.6)
+REALTIME_E_FACTOR = 5.0
 REALTIME_RMSE_FACTOR = 2.0  # real time: the leader's RMSE within this factor of lockstep's
 
 pytestmark = [pytest.mark.processes, pytest.mark.slow]

@@ -72,7 +72,9 @@ def test_a_realtime_stall_sleeps_and_the_watchdog_stops_the_robot(tmp_path):
     # on the ticks recorded while its command is too old, at least one of them
     assert plant["watchdog_stops_by_robot"].get("R2", 0) >= 1 and stopped >= 1
     assert plant["watchdog_stops"] == sum(plant["watchdog_stops_by_robot"].values())
-    assert s["E_max"] <= 1.5 * ref["E_max"]
+    # bounded, not matched: timing noise alone gave 2.6× the lockstep E_max in a 60 s real-time
+    # run at load ≈ 24; a diverging run is 1e3–1e7 × (tests/test_netns.py, REALTIME_E_FACTOR)
+    assert np.isfinite(s["E_max"]) and s["E_max"] <= 5.0 * ref["E_max"]
     assert wait_gone([p.pid for p in run_processes(rid)], 5.0) == []
 
 
