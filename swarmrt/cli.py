@@ -1097,7 +1097,8 @@ def bench(
     keep: Annotated[Path | None, typer.Option(
         help="Keep every run folder under this folder")] = None,
     only: Annotated[str | None, typer.Option(help=(
-        "Run only these parts, comma-separated: inprocess, lockstep, realtime, latency"))] = None,
+        "Run only these parts, comma-separated: inprocess, lockstep, skeleton (the bare "
+        "pattern, interleaved with lockstep), realtime, latency"))] = None,
 ) -> None:
     """Measure lockstep/in-process speed, real-time jitter, latency and memory."""
     import json

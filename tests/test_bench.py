@@ -101,6 +101,28 @@ def test_bench_quick_writes_every_required_key(tmp_path):
     assert "hand-written text stays" in text and MD_BEGIN in text and MD_END in text
     assert "| 4 |" in text
     assert _number(r["lockstep_peer"]["4"]["rtf"])  # --zmode peer beside the router
+    sk = r["skeleton"]["4"]  # the bare skeleton beside swarmrt, and the ratio of their CPU
+    assert _number(sk["cpu_ms_per_tick"]["total"]) and sk["cpu_ms_per_tick"]["total"] > 0
+    assert _number(sk["ratio"]) and sk["ratio"] > 0
+    assert "bare skeleton" in text
+
+
+@pytest.mark.processes
+def test_skeleton_runs_every_tick_and_leaves_no_process():
+    """The skeleton's plant reaches its last tick with every robot process answering; CPU is
+    counted for every role, and the router, plant and robots are all gone afterwards."""
+    from swarmrt.bench.skeleton import run_skeleton
+
+    before = {c.pid for c in psutil.Process().children(recursive=True)}
+    r = run_skeleton(3, 60)
+    left = [c for c in psutil.Process().children(recursive=True)
+            if c.pid not in before and c.status() != psutil.STATUS_ZOMBIE]
+    kill_all([c.pid for c in left])
+    assert not left, [c.cmdline() for c in left]
+    assert r.ticks == 60 and r.wall_s > 0
+    assert set(r.cpu_s) == {"robot", "plant", "router"}
+    assert all(v > 0 for v in r.cpu_s.values()), r.cpu_s
+    assert len(r.rss_mb) == 3 and all(mb > 1 for mb in r.rss_mb)
 
 
 @pytest.mark.processes

@@ -4,7 +4,9 @@ JSON layout (N as a string key): ``machine``, ``config``, ``inprocess[N]`` and `
 (``rtf``, ``tick_ms``, ``startup_s``, ``rss_mb_max`` …), ``ratio[N]`` (lockstep RTF / in-process
 RTF), ``realtime[N]`` (``deadline_miss_rate``, ``jitter_p50_ms``, ``jitter_p99_ms`` …),
 ``latency`` (``swarmrt_p50_us``, ``zenoh_p50_us``, ``overhead_ratio_p50`` …), ``transports``
-(latency and throughput per transport, or ``skipped`` with the reason), ``rss_mb_max`` (peak RSS
+(latency and throughput per transport, or ``skipped`` with the reason), ``skeleton[N]`` (the bare
+skeleton's ``cpu_ms_per_tick``, ``rtf`` and ``ratio``: swarmrt's lockstep CPU per tick over
+the skeleton's), ``rss_mb_max`` (peak RSS
 of any robot process, MB), ``scaling`` (fitted exponents), ``targets`` (the benchmark's targets,
 measured), optionally ``sim_targets``.
 """
@@ -126,6 +128,20 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
                     ["N", "client RTF", "peer RTF", "peer / client",
                      "client CPU ms/tick: total (robots, plant, router, supervisor)",
                      "peer CPU ms/tick: total (robots, plant, router, supervisor)"], rows))
+    skel = r.get("skeleton", {})
+    if skel:
+        rows = [[k, _cpu(lock.get(k, {}).get("cpu_ms_per_tick")), _cpu(e.get("cpu_ms_per_tick")),
+                 _f(e.get("ratio"), ".2f"), _f(lock.get(k, {}).get("rtf"), ".2f", "×"),
+                 _f(e.get("rtf"), ".2f", "×"), _f(e.get("rss_mb_max"), ".1f"),
+                 _f(e.get("load_avg_1min"), ".2f"), f"{_f(e.get('ticks'), 'd')} × "
+                 f"{e.get('repeats', '–')}"]
+                for k, e in sorted(skel.items(), key=lambda kv: int(kv[0]))]
+        out.append(("Lockstep swarmrt up vs the bare skeleton of its message pattern (one process "
+                    "per robot, runs interleaved; swarmrt/bench/skeleton.py)",
+                    ["N", "swarmrt CPU ms/tick: total (robots, plant, router, supervisor)",
+                     "skeleton CPU ms/tick: total (robots, plant, router, –)",
+                     "swarmrt / skeleton (CPU)", "swarmrt RTF", "skeleton RTF",
+                     "skeleton robot RSS MB (max)", "load (1 min) after", "ticks × runs"], rows))
     rt = r.get("realtime", {})
     rows = [[k, _f(None if e.get("deadline_miss_rate") is None else 100 * e["deadline_miss_rate"],
                    ".3f", " %"), _f(e.get("deadline_misses"), "d"),
@@ -158,7 +174,8 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
     rows = [["lockstep (swarmrt up)", _f(sc.get("lockstep_exponent"), ".2f"),
              _f(sc.get("lockstep_cpu_exponent"), ".2f")],
             ["in-process simulator", _f(sc.get("inprocess_exponent"), ".2f"),
-             _f(sc.get("inprocess_cpu_exponent"), ".2f")]]
+             _f(sc.get("inprocess_cpu_exponent"), ".2f")],
+            ["skeleton (one process per robot)", "–", _f(sc.get("skeleton_cpu_exponent"), ".2f")]]
     out.append(("Per-tick time vs N: fitted exponent b of ms/tick ≈ c·N^b",
                 ["path", "b (wall time)", "b (CPU time, all processes)"], rows))
     st = r.get("sim_targets")

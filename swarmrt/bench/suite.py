@@ -29,7 +29,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from swarmrt.bench import runs, scenarios, transport
+from swarmrt.bench import runs, scenarios, skeleton, transport
 from swarmrt.bench.report import machine_info
 
 Log = Callable[[str], None]
@@ -38,7 +38,7 @@ DEFAULT_ROBOTS = (4, 16, 64, 128)
 QUICK_ROBOTS = (4,)  # --quick without --robots: one small swarm (each count costs 3 `up` runs)
 REALTIME_MAX_ROBOTS = 64
 DT = 0.01
-PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency"})
+PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency", "skeleton"})
 PEER_MAX_N = 16  # lockstep is also run with --zmode peer up to this many robots
 
 
@@ -219,6 +219,7 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     try:
         parts = cfg.parts
         out["inprocess"], out["lockstep"], out["realtime"] = {}, {}, {}
+        out["skeleton"] = {}
         for n in cfg.robots if "inprocess" in parts else []:
             path = scenarios.write_swarm(work / "inprocess", n, cfg.inprocess_duration(n), DT)
             reps = cfg.inprocess_repeats(n)
@@ -226,13 +227,25 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
             sums = _repeat(lambda i, p=path, n=n: runs.run_sim_timed(
                 p, work / "inprocess" / f"{n}-{i}"), reps, log, errors)
             out["inprocess"][str(n)] = runs.inprocess_entry(sums) if sums else _failed(errors)
-        for n in cfg.robots if "lockstep" in parts else []:
+        for n in cfg.robots if parts & {"lockstep", "skeleton"} else []:
             path = scenarios.write_swarm(work / "lockstep", n, cfg.lockstep_duration(n), DT)
             reps = cfg.lockstep_repeats(n)
-            log(f"lockstep: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}")
-            ups = _repeat(lambda i, p=path, n=n: runs.run_up_timed(
-                p, work / "lockstep" / f"{n}-{i}"), reps, log, errors)
-            out["lockstep"][str(n)] = runs.lockstep_entry(ups) if ups else _failed(errors)
+            log(f"lockstep: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}"
+                + (", interleaved with the skeleton's runs" if "skeleton" in parts else ""))
+            ups, skels = [], []
+            ticks = round(cfg.lockstep_duration(n) / DT)
+            for i in range(reps):  # interleaved with the skeleton's runs: the same load for both
+                if "lockstep" in parts:
+                    ups += _repeat(lambda _, p=path, n=n, i=i: runs.run_up_timed(
+                        p, work / "lockstep" / f"{n}-{i}"), 1, log, errors)
+                if "skeleton" in parts:
+                    skels += _repeat(lambda _, n=n, t=ticks: skeleton.run_skeleton(n, t), 1,
+                                     log, errors)
+            if "lockstep" in parts:
+                out["lockstep"][str(n)] = runs.lockstep_entry(ups) if ups else _failed(errors)
+            if "skeleton" in parts:
+                out["skeleton"][str(n)] = (skeleton_entry(skels, ups) if skels
+                                           else _failed(errors))
         # the same runs with --zmode peer (one hop, no router), for the small swarms it suits
         out["lockstep_peer"] = {}
         for n in [n for n in cfg.robots if n <= PEER_MAX_N] if "lockstep" in parts else []:
@@ -262,6 +275,9 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
         robots_rss += [e["rss_mb_max"] for e in out["realtime"].values() if e.get("rss_mb_max")]
         out["rss_mb_max"] = max(robots_rss) if robots_rss else None
         out["scaling"] = {
+            "skeleton_cpu_exponent": fit_exponent(
+                {int(k): (v.get("cpu_ms_per_tick") or {}).get("total") or 0.0
+                 for k, v in out["skeleton"].items()}),
             "lockstep_exponent": fit_exponent(
                 {int(k): v.get("tick_ms") or 0.0 for k, v in out["lockstep"].items()}),
             "inprocess_exponent": fit_exponent(
@@ -288,6 +304,32 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     return out
 
 
+def skeleton_entry(skels: list[skeleton.SkeletonRun], ups: list[runs.UpRun]) -> dict[str, Any]:
+    """JSON entry of the skeleton's runs of one N (medians), and swarmrt's CPU per tick over the
+    skeleton's (``ratio``: the median of swarmrt's runs' totals over the median of the
+    skeleton's, the runs of both interleaved)."""
+    totals = [s.cpu_ms_per_tick().get("total") or 0.0 for s in skels]
+    roles = {role for s in skels for role in s.cpu_s}
+    cpu = {role: runs.median([s.cpu_ms_per_tick().get(role, 0.0) for s in skels])
+           for role in sorted(roles)}
+    cpu["total"] = runs.median(totals)
+    up_totals = [t for u in ups if (t := runs.cpu_per_tick(u).get("total"))]
+    rss = [mb for s in skels for mb in s.rss_mb]
+    tps = runs.median([s.ticks_per_s for s in skels])
+    return {
+        "cpu_ms_per_tick": cpu,
+        "cpu_total_runs": totals,
+        "swarmrt_cpu_total_runs": up_totals,
+        "ratio": runs.median(up_totals) / cpu["total"] if up_totals and cpu["total"] else None,
+        "ticks_per_s": tps,
+        "rtf": tps * DT,
+        "ticks": skels[0].ticks,
+        "rss_mb_max": max(rss) if rss else None,
+        "repeats": len(skels),
+        "load_avg_1min": os.getloadavg()[0],
+    }
+
+
 def default_robots(quick: bool) -> list[int]:
     """The robot counts when none are given: a full run's, or ``--quick``'s single small swarm."""
     return list(QUICK_ROBOTS if quick else DEFAULT_ROBOTS)
@@ -309,6 +351,9 @@ def evaluate_targets(r: dict[str, Any]) -> list[dict[str, Any]]:
         add("lockstep RTF, 4 robots (triangle size) ≥ 20", lock["4"].get("rtf"), 20.0, True)
     if "64" in lock:
         add("lockstep RTF, 64 robots ≥ 1", lock["64"].get("rtf"), 1.0, True)
+    for n, e in sorted(r.get("skeleton", {}).items(), key=lambda kv: int(kv[0])):
+        if n in ("4", "16"):
+            add(f"lockstep CPU/tick ÷ skeleton's, {n} robots ≤ 1.25", e.get("ratio"), 1.25, False)
     if "16" in rt:
         add("real time 16 robots: deadline-miss rate < 0.1 %", rt["16"].get("deadline_miss_rate"),
             0.001, False)
