@@ -561,6 +561,10 @@ def up(
     import_: ImportOpt = None,
     force: ForceOpt = False,
     record: RecordOpt = None,
+    robots_per_process: Annotated[int | None, typer.Option(
+        help="Run K robots' agents in each robot process, one batched message per flush "
+             "(the topology's [runtime] robots_per_process; default 1: a process per robot)")
+    ] = None,
 ) -> None:
     """Run the swarm as separate OS processes over Zenoh: router, supervisor, plant, one per robot.
     """
@@ -572,6 +576,10 @@ def up(
     if clock not in ("lockstep", "realtime"):
         raise fail(f"--clock {clock!r}: use lockstep or realtime")
     formats = _check_record(record)
+    if robots_per_process is not None and robots_per_process < 1:
+        raise fail(f"--robots-per-process {robots_per_process}: give K ≥ 1")
+    if robots_per_process is not None:  # an override: every child loads the same topology
+        set_ = [*(set_ or []), f"runtime.robots_per_process={robots_per_process}"]
     overrides = with_imports(set_, import_)
     topo = load_or_exit(topology, overrides, duration, fault)
     if duration is not None:
@@ -612,6 +620,12 @@ def up(
         ros2_args += ("--no-robot-topics",)  # the robots and the plant own odom and cmd_vel
     if monitor is not None:
         _monitor_mode(monitor, monitor_every)  # a bad mode is a one-line error before anything runs
+    from swarmrt.runtime.up import hosts_refusal
+
+    refusal = hosts_refusal(topo, UpOptions(secure_dir=secure, monitor=monitor, ros2=ros2,
+                                            plant=plant))
+    if refusal is not None:  # before the run folder is made
+        raise fail(refusal)
     run_dir = prepare_out(out, topo, force)
     opts = UpOptions(
         ros2=ros2,
@@ -638,8 +652,11 @@ def up(
                       f"run folder {run_dir}; watch it: swarmrt monitor --run-id {rid} "
                       f"--connect {where}", highlight=False, soft_wrap=True)
 
+    k = topo.runtime.robots_per_process
+    robots_text = (f"{len(topo.robots)} robot processes" if k == 1 else
+                   f"{len(topo.hosts())} processes of up to {k} robots")
     console.print(f"up {topo.name}: starting the router, supervisor, plant and "
-                  f"{len(topo.robots)} robot processes …", highlight=False)
+                  f"{robots_text} …", highlight=False)
     try:
         with sim_progress(err_console, f"up {topo.name}", topo.sim.duration, show) as update:
             result = run_up(topo, topology, run_dir, opts, on_start=started,

@@ -10,6 +10,9 @@
 ``swarmrt/<run>/alive/<proc>``         liveliness token of every process (robot ids, ``plant``…)
 ``swarmrt/<run>/control``              supervisor → all: start/stop orders
 ``swarmrt/<run>/topology``             queryable: the topology as run (JSON of ``model_dump``)
+``swarmrt/<run>/host/<h>/out``         hosts (K > 1 robots per process): host ``h``'s estimates
+                                       and commands, one batch message per flush
+``swarmrt/<run>/plant/poses/<h>``      hosts: the true poses of host ``h``'s robots (one batch)
 =====================================  =========================================================
 
 A robot subscribes to its own pose and to the estimates of its in-neighbours only: a follower
@@ -98,6 +101,23 @@ def control(run: str) -> str:
 
 def topology(run: str) -> str:
     return f"{PREFIX}/{run}/topology"
+
+
+def host_out(run: str, host: str) -> str:
+    return f"{PREFIX}/{run}/host/{host}/out"
+
+
+def all_host_outs(run: str) -> str:
+    return f"{PREFIX}/{run}/host/*/out"
+
+
+def host_poses(run: str, host: str) -> str:
+    return f"{PREFIX}/{run}/plant/poses/{host}"
+
+
+def host_of(key: str) -> str:
+    """The host name of ``…/host/<h>/out``."""
+    return key.rsplit("/", 2)[-2]
 
 
 def last_chunk(key: str) -> str:

@@ -14,6 +14,9 @@ Kinds (schema 1):
 * ``clock`` — ``{v, kind, k, t, live: [ids]}``: the plant started tick k.
 * ``event`` — ``{v, kind, t, what, robot, detail}``: supervisor/fault events.
 * ``stats`` — ``{v, kind, id, counters: {…}}``: a process's counters.
+* ``batch`` — ``{v, kind, host, items: [pose | estimate | cmd maps, each with its kind]}``: the
+  messages of several robots of one host process (``[runtime] robots_per_process`` > 1), each
+  item checked as its kind is; one bad item drops the whole batch.
 """
 
 from __future__ import annotations
@@ -139,7 +142,26 @@ def _check_stats(m: dict) -> dict:
     return {"kind": "stats", "id": _str(m.get("id"), "id"), "counters": counters}
 
 
+BATCH_KINDS = ("pose", "estimate", "cmd")
+
+
+def _check_batch(m: dict) -> dict:
+    items = m.get("items")
+    if not isinstance(items, list):
+        raise BadMessage("items must be a list of messages")
+    out = []
+    for it in items:
+        if not isinstance(it, dict):
+            raise BadMessage("a batch item is not a map")
+        kind = it.get("kind")
+        if kind not in BATCH_KINDS:  # == on a tuple of str: no hashing of a hostile kind
+            raise BadMessage(f"batch item of kind {kind!r}")
+        out.append(_CHECKS[kind](it))
+    return {"kind": "batch", "host": _str(m.get("host"), "host"), "items": out}
+
+
 _CHECKS = {
+    "batch": _check_batch,
     "estimate": _check_estimate,
     "cmd": _check_cmd,
     "pose": _check_pose,

@@ -228,6 +228,15 @@ class AgentsSection(_Strict):
     modules: list[str] = Field(default_factory=list)
 
 
+class RuntimeSection(_Strict):
+    """``[runtime]``: how ``swarmrt up`` lays the robots out in processes. ``robots_per_process``
+    K: each robot process (a *host*) runs K robots' agents, in topology order, and exchanges one
+    batched message per flush instead of one per robot and topic (1: a process per robot, the
+    default). ``swarmrt sim`` ignores it: the trajectories are the same either way."""
+
+    robots_per_process: int = Field(default=1, ge=1, le=4096)
+
+
 class Topology(_Strict):
     """A whole scenario. Build it with :func:`load_topology` or :func:`parse_topology`."""
 
@@ -244,6 +253,7 @@ class Topology(_Strict):
     paper: PaperSection = PaperSection()
     faults: list[FaultSpec] = Field(default_factory=list)
     agents: AgentsSection = AgentsSection()
+    runtime: RuntimeSection = RuntimeSection()
 
     @field_validator("name")
     @classmethod
@@ -287,6 +297,12 @@ class Topology(_Strict):
 
     def in_neighbours(self) -> dict[str, list[str]]:
         return graphs.in_neighbours(self.effective_edges(), self.robot_ids)
+
+    def hosts(self) -> list[list[str]]:
+        """The robots of each robot process: consecutive runs of ``runtime.robots_per_process``
+        robots in topology order (one robot each by default)."""
+        k, ids = self.runtime.robots_per_process, self.robot_ids
+        return [ids[i:i + k] for i in range(0, len(ids), k)]
 
     @property
     def ticks(self) -> int:
@@ -604,9 +620,10 @@ _MODELS: dict[str, type[BaseModel]] = {
     "metrics": MetricsSection,
     "paper": PaperSection,
     "agents": AgentsSection,
+    "runtime": RuntimeSection,
 }
 _SECTIONS = ("sim", "reference", "leader", "estimator", "follower", "robots", "graph", "metrics",
-             "paper", "faults", "agents")
+             "paper", "faults", "agents", "runtime")
 _TUPLE_LEN = {"pose": 3, "start": 3, "offset": 2}
 _EXAMPLES = {
     "name": 'name = "my-scenario" at the top of the file',

@@ -177,8 +177,14 @@ class PlantProcess:
         try:
             run = self.run_id
             fail = report_failure("plant", self.stop, self.failures)
-            self.bus = bus = ZenohBus(session, run, self.zopts, self._lock, self.counters,
-                                      lambda: self._closing, fail)
+            bus = ZenohBus(session, run, self.zopts, self._lock, self.counters,
+                           lambda: self._closing, fail)
+            if self.topology.runtime.robots_per_process > 1:  # robots in hosts: batches
+                from swarmrt.runtime.host import PlantHostsBus, host_map
+
+                bus = PlantHostsBus(bus, host_map(self.topology),
+                                    flush_on_receive=self.clock == "lockstep")
+            self.bus = bus
             for rid in self.ids:  # publishers first (a handler may publish at once)
                 bus.publisher(("pose", rid))
             bus.publisher(("clock",))
@@ -413,6 +419,7 @@ class PlantProcess:
                 return
             if now >= resend_at:
                 publish_tick(self.bus, 0, 0.0, self.plant.poses, None, waiting)
+                getattr(self.bus, "flush", lambda: None)()  # hosts: a partial batch goes now
                 self.counters["first_pose_resent"] += len(waiting)
                 resend_at = now + FIRST_POSE_RESEND_S
             self._drain_realtime(0.01, latest, arrived_k, sent_at, 0)

@@ -161,6 +161,31 @@ def describe_exit(code: int | None) -> str:
     return f"exited with code {code}"
 
 
+def hosts_refusal(topology: Topology, opts: UpOptions) -> str | None:
+    """Why this run cannot put several robots in one process (``[runtime] robots_per_process``
+    > 1), or None. Hosts carry batches on their own keys (swarmrt.runtime.host), so what reads or
+    guards the per-robot keys cannot work with them yet."""
+    k = topology.runtime.robots_per_process
+    if k <= 1:
+        return None
+    what = f"robots_per_process = {k}"
+    if opts.secure_dir is not None:
+        return (f"{what} with --secure: the access control admits each robot's certificate to "
+                "its own keys only, and a host of several robots has no certificate of its own "
+                "yet — run a closed swarm with one process per robot (robots_per_process = 1)")
+    if opts.monitor or opts.ros2:
+        return (f"{what}: --monitor and --ros2 read the per-robot keys, which hosts do not "
+                "publish — drop them, or use one process per robot")
+    if opts.plant != "sim":
+        return f"{what}: the ROS 2 plant speaks per-robot keys — use --plant sim"
+    from swarmrt.chaos import crash_schedule
+
+    if crash_schedule(topology):
+        return (f"{what}: crash faults kill and restart one robot's process — not with hosts "
+                "(use one process per robot)")
+    return None
+
+
 class Launcher:
     def __init__(self, topology: Topology, topology_path: Path, run_dir: Path, opts: UpOptions):
         self.topology = topology
@@ -169,6 +194,7 @@ class Launcher:
         self.opts = opts
         self.run_id = opts.run_id or f"{topology.name}-{uuid.uuid4().hex[:8]}".replace(".", "-")
         self.children: dict[str, Child] = {}
+        self.host_robots: dict[str, list[str]] = {}  # robots_per_process > 1: host → robots
         self.pgid: int | None = None
         self.stop = threading.Event()
         self.retired: list[Child] = []  # robot processes killed by a crash fault
@@ -229,6 +255,9 @@ class Launcher:
         self._wait_for_any(child, (line,), READY_TIMEOUT_S)
 
     def start(self) -> ZenohOptions:
+        refusal = hosts_refusal(self.topology, self.opts)
+        if refusal is not None:
+            raise UpError(refusal)
         z = self.opts.zenoh
         secure = self.opts.secure_dir
         if not z.connect and z.config_file is None and z.mode == "client":
@@ -267,8 +296,17 @@ class Launcher:
         self._spawn("supervisor", "supervisor", "swarmrt.runtime.supervisor",
                     self._common(z) + run_dir + clock, stdin=subprocess.PIPE)
         self._zopts = z
-        for rid in self.topology.robot_ids:
-            self._spawn_robot(rid)
+        if self.topology.runtime.robots_per_process > 1:  # hosts: K robots per process
+            from swarmrt.runtime.host import host_map
+
+            self.host_robots = host_map(self.topology)
+            for h in self.host_robots:
+                self._spawn(h, "robot", "swarmrt.runtime.host",
+                            [*self._common(z), "--host", h, "--clock", self.opts.clock,
+                             "--membership", "launcher"])
+        else:
+            for rid in self.topology.robot_ids:
+                self._spawn_robot(rid)
         self._spare_budget = self._spares_needed()
         for rid in self._spare_budget:
             self._spawn_spare(rid)
@@ -455,8 +493,10 @@ class Launcher:
         stdin = self.children["supervisor"].proc.stdin
         if stdin is None:
             return
+        robots = self.host_robots.get(rid, [rid])  # a host's exit is each of its robots'
         try:
-            stdin.write(f"exit {rid} {child.proc.pid} {int(planned)} {how}\n".encode())
+            for r in robots:
+                stdin.write(f"exit {r} {child.proc.pid} {int(planned)} {how}\n".encode())
             stdin.flush()
         except (BrokenPipeError, ValueError):  # the supervisor is gone: the run is ending
             pass
