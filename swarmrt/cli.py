@@ -1115,7 +1115,10 @@ def bench(
         help="Keep every run folder under this folder")] = None,
     only: Annotated[str | None, typer.Option(help=(
         "Run only these parts, comma-separated: inprocess, lockstep, skeleton (the bare "
-        "pattern, interleaved with lockstep), realtime, latency"))] = None,
+        "pattern, interleaved with lockstep), hosts (lockstep, and real time with realtime, "
+        "with K robots per process), realtime, latency"))] = None,
+    robots_per_process: Annotated[int, typer.Option(
+        help="The hosts part's K (0: half the swarm, two host processes)")] = 0,
 ) -> None:
     """Measure lockstep/in-process speed, real-time jitter, latency and memory."""
     import json
@@ -1137,9 +1140,11 @@ def bench(
     if not parts or not parts <= PARTS:
         raise fail(f"--only {only!r}: choose from {', '.join(sorted(PARTS))}")
     n = counts(robots, "--robots") if robots is not None else default_robots(quick)
+    if robots_per_process < 0:
+        raise fail(f"--robots-per-process {robots_per_process}: give K ≥ 1 (0: half the swarm)")
     cfg = BenchConfig(robots=n, realtime_robots=rt, quick=quick,
                       alternatives=alternatives, sim_targets=sim_targets, triangle=triangle,
-                      workdir=keep, parts=parts)
+                      workdir=keep, parts=parts, robots_per_process=robots_per_process)
     results = run_bench(
         cfg, log=lambda s: err_console.print(f"bench: {s}", highlight=False, markup=False))
     print_report(results, console)

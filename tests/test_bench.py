@@ -105,6 +105,9 @@ def test_bench_quick_writes_every_required_key(tmp_path):
     assert _number(sk["cpu_ms_per_tick"]["total"]) and sk["cpu_ms_per_tick"]["total"] > 0
     assert _number(sk["ratio"]) and sk["ratio"] > 0
     assert "bare skeleton" in text
+    h = r["hosts"]["4"]  # lockstep with hosts (2 robots per process), checked against sim
+    assert h["robots_per_process"] == 2 and h["identical_to_sim"] is True and _number(h["rtf"])
+    assert len(r["realtime_hosts"]["4"]["runs"]) == 1  # --quick: one run (three in a full one)
 
 
 @pytest.mark.processes

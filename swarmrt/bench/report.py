@@ -4,7 +4,9 @@ JSON layout (N as a string key): ``machine``, ``config``, ``inprocess[N]`` and `
 (``rtf``, ``tick_ms``, ``startup_s``, ``rss_mb_max`` …), ``ratio[N]`` (lockstep RTF / in-process
 RTF), ``realtime[N]`` (``deadline_miss_rate``, ``jitter_p50_ms``, ``jitter_p99_ms`` …),
 ``latency`` (``swarmrt_p50_us``, ``zenoh_p50_us``, ``overhead_ratio_p50`` …), ``transports``
-(latency and throughput per transport, or ``skipped`` with the reason), ``skeleton[N]`` (the bare
+(latency and throughput per transport, or ``skipped`` with the reason), ``hosts[N]`` (lockstep
+with K robots per process: ``robots_per_process``, ``identical_to_sim`` …),
+``realtime_hosts[N]`` (three real-time runs with hosts), ``skeleton[N]`` (the bare
 skeleton's ``cpu_ms_per_tick``, ``rtf`` and ``ratio``: swarmrt's lockstep CPU per tick over
 the skeleton's), ``rss_mb_max`` (peak RSS
 of any robot process, MB), ``scaling`` (fitted exponents), ``targets`` (the benchmark's targets,
@@ -142,6 +144,35 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
                      "skeleton CPU ms/tick: total (robots, plant, router, –)",
                      "swarmrt / skeleton (CPU)", "swarmrt RTF", "skeleton RTF",
                      "skeleton robot RSS MB (max)", "load (1 min) after", "ticks × runs"], rows))
+    hosts = r.get("hosts", {})
+    if hosts:
+        rows = [[k, _f(e.get("robots_per_process"), "d"), _f(e.get("processes"), "d"),
+                 _f(e.get("rtf"), ".2f", "×"), _f(lock.get(k, {}).get("rtf"), ".2f", "×"),
+                 _cpu(e.get("cpu_ms_per_tick")), _f(e.get("identical_to_sim")),
+                 _f(e.get("rss_mb_max"), ".1f"), _f(e.get("rss_mb_per_robot"), ".2f"),
+                 _f(e.get("load_avg_1min"), ".2f"), _f(e.get("duration_s"), "g", " s")]
+                for k, e in sorted(hosts.items(), key=lambda kv: int(kv[0]))]
+        out.append(("Lockstep with hosts (K robots per process, one batch per flush)",
+                    ["N", "K", "robot processes", "RTF", "RTF, one process per robot",
+                     "CPU ms/tick: total (robots, plant, router, supervisor)",
+                     "timeseries.csv = sim's", "host RSS MB (max)", "host RSS MB per robot",
+                     "load (1 min) after", "sim time"], rows))
+    rth = r.get("realtime_hosts", {})
+    if rth:
+        rows = []
+        for k, e in sorted(rth.items(), key=lambda kv: int(kv[0])):
+            for i, run in enumerate(e.get("runs", [])):
+                rows.append([k, _f(e.get("robots_per_process"), "d"), str(i + 1),
+                             _f(None if run.get("deadline_miss_rate") is None
+                                else 100 * run["deadline_miss_rate"], ".3f", " %"),
+                             _f(run.get("jitter_p50_ms"), ".3f"),
+                             _f(run.get("jitter_p99_ms"), ".3f"),
+                             _f(run.get("jitter_max_ms"), ".2f"),
+                             _cpu(run.get("cpu_ms_per_tick")), _f(e.get("load_avg_1min"), ".2f")])
+        out.append(("Real time at Ts = 0.01 s with hosts, runs back to back (plant's figures)",
+                    ["N", "K", "run", "deadline misses", "jitter p50 ms", "jitter p99 ms",
+                     "jitter max ms", "CPU ms/tick: total (robots, plant, router, supervisor)",
+                     "load (1 min) after the runs"], rows))
     rt = r.get("realtime", {})
     rows = [[k, _f(None if e.get("deadline_miss_rate") is None else 100 * e["deadline_miss_rate"],
                    ".3f", " %"), _f(e.get("deadline_misses"), "d"),
@@ -175,7 +206,8 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
              _f(sc.get("lockstep_cpu_exponent"), ".2f")],
             ["in-process simulator", _f(sc.get("inprocess_exponent"), ".2f"),
              _f(sc.get("inprocess_cpu_exponent"), ".2f")],
-            ["skeleton (one process per robot)", "–", _f(sc.get("skeleton_cpu_exponent"), ".2f")]]
+            ["skeleton (one process per robot)", "–", _f(sc.get("skeleton_cpu_exponent"), ".2f")],
+            ["swarmrt up with hosts", "–", _f(sc.get("hosts_cpu_exponent"), ".2f")]]
     out.append(("Per-tick time vs N: fitted exponent b of ms/tick ≈ c·N^b",
                 ["path", "b (wall time)", "b (CPU time, all processes)"], rows))
     st = r.get("sim_targets")

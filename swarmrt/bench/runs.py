@@ -52,6 +52,8 @@ def _role(cmdline: list[str]) -> str | None:
     for part in cmdline:
         if part.startswith("swarmrt.runtime."):
             role = part.rsplit(".", 1)[1]
+            if role == "host":  # K robots in one process: counted as robot processes
+                return "robot"
             return role if role in ("robot", "plant", "supervisor", "router") else None
     return None
 
@@ -218,7 +220,8 @@ class UpRun:
         return float(self.summary["real_time_factor"])
 
 
-def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep", peers: bool = False) -> UpRun:
+def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep", peers: bool = False,
+                 overrides: tuple[str, ...] = ()) -> UpRun:
     """``swarmrt up`` of the scenario file ``path`` (its own duration), with peak RSS sampled.
 
     No progress subscriber is opened (it would receive every clock message and load the machine):
@@ -227,13 +230,14 @@ def run_up_timed(path: Path, run_dir: Path, clock: str = "lockstep", peers: bool
     """
     from swarmrt.recorder import TIMESERIES
 
-    topo = load_topology(path)
+    topo = load_topology(path, list(overrides))
     watch = Path(run_dir) / TIMESERIES
     if watch.exists():  # a previous run in the same folder: tick 0 must be this run's
         watch.unlink()
     t0 = time.perf_counter()
     with PeakMemory(watch=watch, last_tick=topo.ticks) as mem:
-        result = run_up(topo, path, run_dir, UpOptions(clock=clock, peers=peers))
+        result = run_up(topo, path, run_dir, UpOptions(clock=clock, peers=peers,
+                                                       overrides=overrides))
     total = time.perf_counter() - t0
     if result.error == "interrupted":  # run_up took the Ctrl-C / SIGTERM: stop the whole bench
         raise KeyboardInterrupt
@@ -372,3 +376,12 @@ def realtime_entry(run: UpRun) -> dict[str, Any]:
         "rss_mb_max": max(robots) if robots else None,
         "cpu_ms_per_tick": cpu_per_tick(run),
     }
+
+
+def same_as_sim(path: Path, up_dir: Path, sim_dir: Path) -> bool:
+    """Whether the in-process simulator's ``timeseries.csv`` of scenario ``path`` is the one
+    of the ``swarmrt up`` run in ``up_dir``, byte for byte."""
+    from swarmrt.recorder import TIMESERIES
+
+    run_sim(load_topology(path), sim_dir, topology_path=path)
+    return (Path(up_dir) / TIMESERIES).read_bytes() == (Path(sim_dir) / TIMESERIES).read_bytes()

@@ -38,7 +38,8 @@ DEFAULT_ROBOTS = (4, 16, 64, 128)
 QUICK_ROBOTS = (4,)  # --quick without --robots: one small swarm (each count costs 3 `up` runs)
 REALTIME_MAX_ROBOTS = 64
 DT = 0.01
-PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency", "skeleton"})
+PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency", "skeleton", "hosts"})
+HOSTS_REALTIME_RUNS = 3  # real time with hosts: back to back, each reported
 PEER_MAX_N = 16  # lockstep is also run with --zmode peer up to this many robots
 
 
@@ -54,6 +55,11 @@ class BenchConfig:
     triangle: Path | None = None  # the sweep's scenario; default topologies/triangle.toml if found
     workdir: Path | None = None  # keep run folders here (default: a temporary folder, removed)
     parts: frozenset[str] = PARTS  # which parts to run (all by default)
+    # hosts part: robots per process (0: half the swarm, rounded up — two host processes)
+    robots_per_process: int = 0
+
+    def hosts_k(self, n: int) -> int:
+        return self.robots_per_process or -(-n // 2)
 
     def lockstep_duration(self, n: int) -> float:
         if self.quick:
@@ -255,6 +261,46 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
             ups = _repeat(lambda i, p=path, n=n: runs.run_up_timed(
                 p, work / "lockstep-peer" / f"{n}-{i}", peers=True), reps, log, errors)
             out["lockstep_peer"][str(n)] = runs.lockstep_entry(ups) if ups else _failed(errors)
+        out["hosts"], out["realtime_hosts"] = {}, {}
+        for n in cfg.robots if "hosts" in parts else []:
+            kk = cfg.hosts_k(n)
+            ov = (f"runtime.robots_per_process={kk}",)
+            path = scenarios.write_swarm(work / "hosts", n, cfg.lockstep_duration(n), DT)
+            log(f"lockstep with hosts: {n} robots, {kk} per process, "
+                f"{cfg.lockstep_duration(n):g} s, and the in-process simulator to compare")
+            ups = _repeat(lambda _, p=path, n=n, ov=ov: runs.run_up_timed(
+                p, work / "hosts" / f"{n}", overrides=ov), 1, log, errors)
+            if not ups:
+                out["hosts"][str(n)] = _failed(errors)
+                continue
+            entry = runs.lockstep_entry(ups)
+            entry["robots_per_process"] = kk
+            entry["processes"] = -(-n // kk)
+            entry["identical_to_sim"] = runs.same_as_sim(path, work / "hosts" / f"{n}",
+                                                         work / "hosts" / f"{n}-sim")
+            entry["rss_mb_per_robot"] = (entry["rss_mb_max"] / kk if entry.get("rss_mb_max")
+                                         else None)
+            entry["load_avg_1min"] = os.getloadavg()[0]
+            out["hosts"][str(n)] = entry
+        for n in cfg.realtimes() if "hosts" in parts and "realtime" in parts else []:
+            kk = cfg.hosts_k(n)
+            ov = (f"runtime.robots_per_process={kk}",)
+            path = scenarios.write_swarm(work / "realtime-hosts", n, cfg.realtime_duration(n), DT)
+            reps = 1 if cfg.quick else HOSTS_REALTIME_RUNS
+            log(f"real time with hosts: {n} robots, {kk} per process, "
+                f"{cfg.realtime_duration(n):g} s at Ts = {DT:g} s × {reps}, back to back")
+            rts = _repeat(lambda i, p=path, n=n, ov=ov: runs.run_up_timed(
+                p, work / "realtime-hosts" / f"{n}-{i}", clock="realtime", overrides=ov),
+                reps, log, errors)
+            if rts:
+                es = [runs.realtime_entry(r) for r in rts]
+                out["realtime_hosts"][str(n)] = {
+                    "robots_per_process": kk, "runs": es,
+                    "deadline_miss_rate_max": max(e["deadline_miss_rate"] or 0.0 for e in es),
+                    "jitter_p99_ms_max": max(e["jitter_p99_ms"] or 0.0 for e in es),
+                    "load_avg_1min": os.getloadavg()[0]}
+            else:
+                out["realtime_hosts"][str(n)] = _failed(errors)
         out["ratio"] = {k: out["lockstep"][k]["rtf"] / out["inprocess"][k]["rtf"]
                         for k in out["lockstep"]
                         if out["lockstep"][k].get("rtf") and out["inprocess"].get(k, {}).get("rtf")}
@@ -275,6 +321,9 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
         robots_rss += [e["rss_mb_max"] for e in out["realtime"].values() if e.get("rss_mb_max")]
         out["rss_mb_max"] = max(robots_rss) if robots_rss else None
         out["scaling"] = {
+            "hosts_cpu_exponent": fit_exponent(
+                {int(k): (v.get("cpu_ms_per_tick") or {}).get("total") or 0.0
+                 for k, v in out["hosts"].items()}),
             "skeleton_cpu_exponent": fit_exponent(
                 {int(k): (v.get("cpu_ms_per_tick") or {}).get("total") or 0.0
                  for k, v in out["skeleton"].items()}),
@@ -351,6 +400,20 @@ def evaluate_targets(r: dict[str, Any]) -> list[dict[str, Any]]:
         add("lockstep RTF, 4 robots (triangle size) ≥ 20", lock["4"].get("rtf"), 20.0, True)
     if "64" in lock:
         add("lockstep RTF, 64 robots ≥ 1", lock["64"].get("rtf"), 1.0, True)
+    hosts, rth = r.get("hosts", {}), r.get("realtime_hosts", {})
+    if "64" in hosts:
+        h = hosts["64"]
+        add(f"lockstep RTF, 64 robots in hosts of {h.get('robots_per_process')} ≥ 1",
+            h.get("rtf"), 1.0, True)
+        if h.get("identical_to_sim") is not None:
+            add("  same run byte-identical to swarmrt sim (1 = yes)",
+                float(h["identical_to_sim"]), 1.0, True)
+    if "16" in rth and rth["16"].get("runs"):
+        e = rth["16"]
+        add(f"real time 16 robots in hosts of {e['robots_per_process']}: worst deadline-miss "
+            f"rate of {len(e['runs'])} runs < 0.1 %", e["deadline_miss_rate_max"], 0.001, False)
+        add(f"real time 16 robots in hosts: worst jitter p99 of {len(e['runs'])} runs < 2 ms",
+            e["jitter_p99_ms_max"], 2.0, False)
     for n, e in sorted(r.get("skeleton", {}).items(), key=lambda kv: int(kv[0])):
         if n in ("4", "16"):
             add(f"lockstep CPU/tick ÷ skeleton's, {n} robots ≤ 1.25", e.get("ratio"), 1.25, False)
