@@ -1114,7 +1114,8 @@ def bench(
     keep: Annotated[Path | None, typer.Option(
         help="Keep every run folder under this folder")] = None,
     only: Annotated[str | None, typer.Option(help=(
-        "Run only these parts, comma-separated: inprocess, lockstep, skeleton (the bare "
+        "Run only these parts, comma-separated: inprocess, lockstep, peers (lockstep with "
+        "--zmode peer), skeleton (the bare "
         "pattern, interleaved with lockstep), hosts (lockstep, and real time with realtime, "
         "with K robots per process), realtime, latency"))] = None,
     robots_per_process: Annotated[int, typer.Option(

@@ -138,11 +138,17 @@ def tables(r: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]]]]:
                  _f(e.get("load_avg_1min"), ".2f"), f"{_f(e.get('ticks'), 'd')} × "
                  f"{e.get('repeats', '–')}"]
                 for k, e in sorted(skel.items(), key=lambda kv: int(kv[0]))]
+        same = r.get("skeleton_same_runtime", {})
+        for row in rows:
+            e = same.get(row[0], {})
+            row[3:3] = [_cpu(e.get("cpu_ms_per_tick")), _f(e.get("ratio"), ".2f")]
         out.append(("Lockstep swarmrt up vs the bare skeleton of its message pattern (one process "
                     "per robot, runs interleaved; swarmrt/bench/skeleton.py)",
                     ["N", "swarmrt CPU ms/tick: total (robots, plant, router, supervisor)",
                      "skeleton CPU ms/tick: total (robots, plant, router, –)",
-                     "swarmrt / skeleton (CPU)", "swarmrt RTF", "skeleton RTF",
+                     "swarmrt / skeleton (CPU)",
+                     "skeleton on swarmrt's Zenoh runtime: CPU ms/tick", "swarmrt / that",
+                     "swarmrt RTF", "skeleton RTF",
                      "skeleton robot RSS MB (max)", "load (1 min) after", "ticks × runs"], rows))
     hosts = r.get("hosts", {})
     if hosts:

@@ -9,7 +9,9 @@ are msgpack maps of swarmrt's shapes (decoded on arrival, as any real receiver m
 are opened with swarmrt's Zenoh configuration (:func:`swarmrt.runtime.zconfig.open_session`:
 loopback, multicast scouting off, timestamps on, the lockstep lease) and the router is
 ``swarmrt router`` itself, so what differs from ``swarmrt up`` is swarmrt's own code only.
-``ZENOH_RUNTIME`` and the rest of the environment are inherited, as by ``swarmrt up``'s children.
+``ZENOH_RUNTIME`` and the rest of the environment are inherited; with ``same_runtime`` the
+skeleton's processes get the Zenoh runtime threads that ``swarmrt up`` gives a lockstep run's
+children (``swarmrt bench`` runs both: the floor as Zenoh ships, and on swarmrt's runtime).
 
 :func:`run_skeleton` runs one skeleton swarm of N robots for a number of ticks and measures every
 process's CPU time (user + system, all threads) from the plant's first tick to its last, like
@@ -222,8 +224,11 @@ def _cpu(p: psutil.Process) -> float:
     return t.user + t.system
 
 
-def run_skeleton(n: int, ticks: int, timeout_s: float | None = None) -> SkeletonRun:
-    """Run the skeleton with ``n`` robots for ``ticks`` ticks (see the module docstring)."""
+def run_skeleton(n: int, ticks: int, timeout_s: float | None = None,
+                 same_runtime: bool = False) -> SkeletonRun:
+    """Run the skeleton with ``n`` robots for ``ticks`` ticks (see the module docstring).
+    ``same_runtime``: with the Zenoh runtime threads ``swarmrt up --clock lockstep`` gives its
+    children (:func:`swarmrt.runtime.zconfig.child_env`); else this process's environment."""
     import uuid
 
     from swarmrt.runtime.proc import PARENT_ENV
@@ -231,7 +236,10 @@ def run_skeleton(n: int, ticks: int, timeout_s: float | None = None) -> Skeleton
 
     run = f"skel{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
+    from swarmrt.runtime.zconfig import child_env
+
+    env = child_env(dict(os.environ), "lockstep") if same_runtime else dict(os.environ)
+    env[PARENT_ENV] = str(os.getpid())
     me = [sys.executable, "-m", "swarmrt.bench.skeleton"]
     procs: dict[str, tuple[subprocess.Popen, str]] = {}
     pgid: int | None = None
@@ -319,10 +327,12 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--robots", default="4,16", help="robot counts, comma-separated")
         p.add_argument("--ticks", type=int, default=500, help="ticks per run")
         p.add_argument("--repeats", type=int, default=1)
+        p.add_argument("--same-runtime", action="store_true",
+                       help="with the Zenoh runtime threads swarmrt up gives lockstep children")
         ns = p.parse_args(argv)
         for n in [int(x) for x in ns.robots.split(",")]:
             for _ in range(ns.repeats):
-                r = run_skeleton(n, ns.ticks)
+                r = run_skeleton(n, ns.ticks, same_runtime=ns.same_runtime)
                 c = r.cpu_ms_per_tick()
                 print(f"N = {n}: {c['total']:.2f} CPU ms/tick (robots {c.get('robot', 0):.2f}, "
                       f"plant {c.get('plant', 0):.2f}, router {c.get('router', 0):.2f}), "

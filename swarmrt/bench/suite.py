@@ -38,7 +38,7 @@ DEFAULT_ROBOTS = (4, 16, 64, 128)
 QUICK_ROBOTS = (4,)  # --quick without --robots: one small swarm (each count costs 3 `up` runs)
 REALTIME_MAX_ROBOTS = 64
 DT = 0.01
-PARTS = frozenset({"inprocess", "lockstep", "realtime", "latency", "skeleton", "hosts"})
+PARTS = frozenset({"inprocess", "lockstep", "peers", "realtime", "latency", "skeleton", "hosts"})
 HOSTS_REALTIME_RUNS = 3  # real time with hosts: back to back, each reported
 PEER_MAX_N = 16  # lockstep is also run with --zmode peer up to this many robots
 
@@ -225,7 +225,7 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
     try:
         parts = cfg.parts
         out["inprocess"], out["lockstep"], out["realtime"] = {}, {}, {}
-        out["skeleton"] = {}
+        out["skeleton"], out["skeleton_same_runtime"] = {}, {}
         for n in cfg.robots if "inprocess" in parts else []:
             path = scenarios.write_swarm(work / "inprocess", n, cfg.inprocess_duration(n), DT)
             reps = cfg.inprocess_repeats(n)
@@ -238,7 +238,7 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
             reps = cfg.lockstep_repeats(n)
             log(f"lockstep: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}"
                 + (", interleaved with the skeleton's runs" if "skeleton" in parts else ""))
-            ups, skels = [], []
+            ups, skels, skels_rt = [], [], []
             ticks = round(cfg.lockstep_duration(n) / DT)
             for i in range(reps):  # interleaved with the skeleton's runs: the same load for both
                 if "lockstep" in parts:
@@ -247,14 +247,18 @@ def run_bench(cfg: BenchConfig, log: Log = lambda s: None) -> dict[str, Any]:
                 if "skeleton" in parts:
                     skels += _repeat(lambda _, n=n, t=ticks: skeleton.run_skeleton(n, t), 1,
                                      log, errors)
+                    skels_rt += _repeat(lambda _, n=n, t=ticks: skeleton.run_skeleton(
+                        n, t, same_runtime=True), 1, log, errors)
             if "lockstep" in parts:
                 out["lockstep"][str(n)] = runs.lockstep_entry(ups) if ups else _failed(errors)
             if "skeleton" in parts:
                 out["skeleton"][str(n)] = (skeleton_entry(skels, ups) if skels
                                            else _failed(errors))
+                out["skeleton_same_runtime"][str(n)] = (skeleton_entry(skels_rt, ups)
+                                                        if skels_rt else _failed(errors))
         # the same runs with --zmode peer (one hop, no router), for the small swarms it suits
         out["lockstep_peer"] = {}
-        for n in [n for n in cfg.robots if n <= PEER_MAX_N] if "lockstep" in parts else []:
+        for n in [n for n in cfg.robots if n <= PEER_MAX_N] if "peers" in parts else []:
             path = scenarios.write_swarm(work / "lockstep", n, cfg.lockstep_duration(n), DT)
             reps = cfg.lockstep_repeats(n)
             log(f"lockstep, peers: {n} robots, {cfg.lockstep_duration(n):g} s × {reps}")
@@ -417,6 +421,9 @@ def evaluate_targets(r: dict[str, Any]) -> list[dict[str, Any]]:
     for n, e in sorted(r.get("skeleton", {}).items(), key=lambda kv: int(kv[0])):
         if n in ("4", "16"):
             add(f"lockstep CPU/tick ÷ skeleton's, {n} robots ≤ 1.25", e.get("ratio"), 1.25, False)
+            same = r.get("skeleton_same_runtime", {}).get(n, {})
+            add(f"  same, skeleton on swarmrt's Zenoh runtime threads, {n} robots ≤ 1.25",
+                same.get("ratio"), 1.25, False)
     if "16" in rt:
         add("real time 16 robots: deadline-miss rate < 0.1 %", rt["16"].get("deadline_miss_rate"),
             0.001, False)

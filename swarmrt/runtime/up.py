@@ -49,6 +49,7 @@ from swarmrt.runtime.robot import EXIT_STOPPED_EARLY
 from swarmrt.runtime.zconfig import (
     DEFAULT_LEASE_MS,
     ZenohOptions,
+    child_env,
     default_lease_ms,
     direct,
     free_port,
@@ -221,7 +222,7 @@ class Launcher:
     def _spawn(self, name: str, role: str, module: str, args: list[str],
                stdin=subprocess.DEVNULL) -> Child:
         log = self.run_dir / "logs" / f"{name}.log"
-        env = dict(os.environ)
+        env = child_env(dict(os.environ), self.opts.clock)
         env[PARENT_ENV] = str(os.getpid())
         env.setdefault("RUST_LOG", "error")
         argv = [sys.executable, "-m", module, *args]

@@ -62,6 +62,25 @@ def default_lease_ms(clock: str | None) -> int:
     return DEFAULT_LEASE_MS if clock == "realtime" else LOCKSTEP_LEASE_MS
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 ACL_FILE = "access_control.json5"
+# Zenoh's own runtime threads in a lockstep run's children (``ZENOH_RUNTIME``, read by Zenoh at
+# start-up): one application worker thread, every other runtime handed over to it. A lockstep
+# process has at most a few messages in flight and waits for them, so the default thread pools
+# only add wake-ups (a hand-over between threads per message). ``swarmrt up --clock lockstep``
+# sets it for its children unless ``$ZENOH_RUNTIME`` is already set (docs/benchmarks.md: CPU
+# per tick measured with and without). Not in real time: with one thread busy, keep-alives can
+# starve and a 1 s lease lapse (the sessions' liveliness tokens were lost once, measured).
+LOCKSTEP_ZENOH_RUNTIME = ("(app:(worker_threads:1),net:(handover:app),rx:(handover:app),"
+                          "tx:(handover:app),acc:(handover:app))")
+
+
+def child_env(env: dict[str, str], clock: str | None) -> dict[str, str]:
+    """``env`` for a child process of a ``clock`` run: the lockstep Zenoh runtime added unless
+    the caller chose one (``$ZENOH_RUNTIME``; an empty value keeps Zenoh's defaults)."""
+    if clock == "lockstep" and "ZENOH_RUNTIME" not in env:
+        env = dict(env, ZENOH_RUNTIME=LOCKSTEP_ZENOH_RUNTIME)
+    elif env.get("ZENOH_RUNTIME") == "":
+        env = {k: v for k, v in env.items() if k != "ZENOH_RUNTIME"}
+    return env
 
 
 @dataclass(frozen=True)
