@@ -100,12 +100,16 @@ class PeakMemory:
             pid = child.pid
             if pid not in self._procs:
                 try:
-                    self._procs[pid] = (child, _role(child.cmdline()))
+                    role = _role(child.cmdline())
                 except psutil.Error:
                     continue
+                if role is None:
+                    # not (yet) a role: a child sampled between fork and exec still shows this
+                    # process's command line; cached as None it was left out of every figure
+                    # (the plant's CPU missing from a run at load 20–48). Asked again next time.
+                    continue
+                self._procs[pid] = (child, role)
             proc, role = self._procs[pid]
-            if role is None:
-                continue
             mb = read_vm_hwm_mb(pid)
             if mb is not None and mb > self.peaks.get(pid, (role, 0.0))[1]:
                 self.peaks[pid] = (role, mb)
