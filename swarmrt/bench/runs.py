@@ -199,7 +199,13 @@ class PeakMemory:
         out: dict[str, float] = {}
         if self.cpu_mark is None:
             return out
-        end = self.cpu_end if self.cpu_end is not None else self.cpu_last
+        # a process that had already exited when the end was sampled (the plant ends right after
+        # its last row; under heavy load the watcher sees that row late) counts with its last
+        # sample (≤ RSS_EVERY_S old) instead of not at all: 64 robots at load 60 lost the plant
+        # and most robots from the figure
+        end = dict(self.cpu_last)
+        if self.cpu_end is not None:
+            end.update(self.cpu_end)
         for pid, t0 in self.cpu_mark.items():
             role = self._procs[pid][1]
             if role is not None and pid in end:
