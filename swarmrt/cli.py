@@ -623,7 +623,7 @@ def up(
     from swarmrt.runtime.up import hosts_refusal
 
     refusal = hosts_refusal(topo, UpOptions(secure_dir=secure, monitor=monitor, ros2=ros2,
-                                            plant=plant))
+                                            plant=plant, clock=clock))
     if refusal is not None:  # before the run folder is made
         raise fail(refusal)
     run_dir = prepare_out(out, topo, force)

@@ -23,9 +23,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
 
 
-def _up_equals_sim(path: Path, tmp: Path, overrides: list[str]) -> dict:
-    topo = load_topology(path, overrides)
-    res = run_up(topo, path, tmp / "up", UpOptions(overrides=tuple(overrides)))
+def _up_equals_sim(path: Path, tmp: Path, overrides: list[str],
+                   faults: tuple[str, ...] = ()) -> dict:
+    topo = load_topology(path, overrides, faults)
+    res = run_up(topo, path, tmp / "up", UpOptions(overrides=tuple(overrides), faults=faults))
     pids = list(res.pids.values())
     try:
         assert res.error is None, res.error
@@ -76,6 +77,23 @@ def test_lockstep_with_two_robots_per_process_equals_sim(tmp_path):
     s = _up_equals_sim(TRIANGLE, tmp_path, ["sim.duration=5", "runtime.robots_per_process=2"])
     assert s["complete"] is True
     assert len(set(s["pids"].values())) == 2  # 4 robots in 2 processes
+
+
+def test_a_stalled_robot_in_a_host_equals_sim(tmp_path):
+    """A lockstep stall of one robot of a host is that robot's alone, as in sim."""
+    s = _up_equals_sim(TRIANGLE, tmp_path, ["sim.duration=4", "runtime.robots_per_process=2"],
+                       ("stall robot=R2 ms=500 at=1",))
+    assert s["complete"] is True and s["processes"]["R2"]["stalled_ticks"] == 50
+
+
+def test_a_real_time_robot_stall_in_a_host_is_refused(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "swarmrt.cli", "up", str(TRIANGLE),
+                          "--robots-per-process", "2", "--clock", "realtime",
+                          "--fault", "stall robot=R2 ms=300 at=1", "--out", str(tmp_path / "run")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stderr
+    assert "would stall every robot of its host" in " ".join(out.stderr.split())
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.processes

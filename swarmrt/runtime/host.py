@@ -45,6 +45,7 @@ from typing import Any
 from swarmrt import keys, messages
 from swarmrt.agent import make_agent
 from swarmrt.bus import CONTROL, Handler, Message, Topic
+from swarmrt.faults import stall_windows
 from swarmrt.linkfault import FaultyLinks, counters_to_wire
 from swarmrt.messages import BadMessage
 from swarmrt.node import RobotNode
@@ -275,7 +276,8 @@ class HostProcess:
             fail = report_failure(f"host {self.host}", self.stop, self.failures)
             self.bus = bus = HostBus(session, run, self.host, self.zopts)
             for rid, node in self.nodes.items():
-                t = self.tickers[rid] = RobotTicker(node, bus, self.clock)
+                t = self.tickers[rid] = RobotTicker(node, bus, self.clock,
+                                                    stalls=stall_windows(self.topology, rid))
                 t.counters.update({"pid": os.getpid(), "dropped_bad": 0, "clock": self.clock,
                                    "host": self.host})
                 t.subscribe()

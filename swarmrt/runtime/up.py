@@ -184,6 +184,12 @@ def hosts_refusal(topology: Topology, opts: UpOptions) -> str | None:
     if crash_schedule(topology):
         return (f"{what}: crash faults kill and restart one robot's process — not with hosts "
                 "(use one process per robot)")
+    from swarmrt.faults import PLANT, StallFault
+
+    if opts.clock != "lockstep" and any(isinstance(f, StallFault) and f.robot != PLANT
+                                        for f in topology.faults):
+        return (f"{what}: in real time a robot's stall sleeps its process, which would stall "
+                "every robot of its host — use --clock lockstep or one process per robot")
     return None
 
 
