@@ -8,7 +8,9 @@ import sys
 
 
 def _interrupted_while_loading(signum, frame):  # Ctrl-C before the command runs: no traceback
-    sys.stderr.write("interrupted\n")
+    import os
+
+    os.write(2, b"interrupted\n")  # not sys.stderr: the signal may come in the middle of its use
     raise SystemExit(130)
 
 
@@ -1171,8 +1173,21 @@ def main() -> None:
     try:
         app()
     except KeyboardInterrupt:
-        err_console.print("interrupted")
+        _say_interrupted()
         sys.exit(130)
+    except SystemExit as exc:
+        # typer turns a KeyboardInterrupt that no command handled into a silent exit 130 (a
+        # SystemExit over its Exit, caused by the interrupt): say it, as main() does
+        inner = exc.__context__
+        if exc.code == 130 and inner is not None and isinstance(inner.__cause__, KeyboardInterrupt):
+            _say_interrupted()
+        raise
+
+
+def _say_interrupted() -> None:
+    import os
+
+    os.write(2, b"interrupted\n")  # not the console: the signal may have cut it mid-write
 
 
 # the module is loaded: Ctrl-C is KeyboardInterrupt again (main() and the commands handle it)

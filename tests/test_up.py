@@ -283,7 +283,7 @@ def test_ctrl_c_during_start_up_ends_at_once_without_a_traceback(tmp_path, after
         if not early:
             assert "Traceback" not in err, err
             if not started:
-                assert "interrupted" in err
+                assert "interrupted" in err, (up.returncode, err)
         assert wait_gone(seen, 5.0) == []
     finally:
         kill_all([p.pid for p in run_processes(run_id)])
