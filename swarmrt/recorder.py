@@ -64,7 +64,10 @@ class Recorder:
         self.path = Path(run_dir) / TIMESERIES
         self._ids = topology.robot_ids
         self._diag = {rid: tuple(diag_keys[rid]) for rid in self._ids}
-        self._nan_tail = {rid: ",".join(["nan"] * (2 + len(self._diag[rid]))) for rid in self._ids}
+        # per robot: its id, its diag keys, a nan per key (the default of a key the agent did
+        # not report) and the nan tail of a row without its command (v, ω and every key)
+        self._robots = [(rid, keys, (math.nan,) * len(keys), (math.nan,) * (2 + len(keys)))
+                        for rid, keys in self._diag.items()]
         ref = topology.reference
         self._ref = ReferenceRobot(
             ref.start, rates_from_spec(ref.model_dump()), topology.sim.dt, topology.sim.integrator
@@ -81,18 +84,24 @@ class Recorder:
               outputs: Mapping[str, Output | None]) -> None:
         """Row of tick k. ``outputs[id]`` None (or absent) = that robot did not answer at k."""
         (rx, ry, rth), v_r, w_r = self._ref.state(k)
-        parts = [str(k), _fmt(k * self._dt), _fmt(rx), _fmt(ry), _fmt(rth), _fmt(v_r), _fmt(w_r)]
-        for rid in self._ids:
+        vals = [k * self._dt, rx, ry, rth, v_r, w_r]
+        for rid, keys, nans, nan_tail in self._robots:
             x, y, th = poses[rid]
-            parts += (_fmt(x), _fmt(y), _fmt(th))
+            vals += (x, y, th)
             out = outputs.get(rid)
             if out is None:
-                parts.append(self._nan_tail[rid])
+                vals += nan_tail
                 continue
-            parts += (_fmt(out.cmd[0]), _fmt(out.cmd[1]))
-            d = out.diag
-            parts += [_fmt(d.get(key, math.nan)) for key in self._diag[rid]]
-        self._fh.write(",".join(parts) + "\n")
+            cmd = out.cmd
+            vals += (cmd[0], cmd[1])
+            vals += map(out.diag.get, keys, nans)
+        try:
+            # every value a float (or a subclass, e.g. numpy's float64): formatted in C, one
+            # call per row instead of one Python call per value (the row is ~50 values)
+            text = ",".join(map(float.__repr__, vals))
+        except TypeError:  # an int, a bool, a numpy float32 … among them
+            text = ",".join(map(_fmt, vals))
+        self._fh.write(f"{k},{text}\n")
         self.rows += 1
         now = time.monotonic()
         if now - self._last_flush >= self._flush_s:
