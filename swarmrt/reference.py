@@ -71,16 +71,25 @@ class ReferenceRobot:
         self._integrator = integrator
         self._k = 0
         self._pose: Pose = (float(start[0]), float(start[1]), float(start[2]))
+        self._rates_k: int | None = None  # the tick of _rates_kv
+        self._rates_kv = (0.0, 0.0)
+
+    def _rates_at(self, k: int) -> tuple[float, float]:
+        # the rates of tick k are returned by state(k) and then integrated by state(k + 1):
+        # evaluated once (they are pure functions of t)
+        if k != self._rates_k:
+            t = k * self._dt
+            self._rates_kv = (self._rates.v(t), self._rates.omega(t))
+            self._rates_k = k
+        return self._rates_kv
 
     def state(self, k: int) -> tuple[Pose, float, float]:
         """(pose, v_r, ω_r) at tick k; advances from the last tick asked."""
         if k < self._k:
             raise ValueError(f"reference asked for tick {k} after tick {self._k}")
         while self._k < k:
-            t = self._k * self._dt
-            self._pose = step(
-                self._pose, self._rates.v(t), self._rates.omega(t), self._dt, self._integrator
-            )
+            v, w = self._rates_at(self._k)
+            self._pose = step(self._pose, v, w, self._dt, self._integrator)
             self._k += 1
-        t = k * self._dt
-        return self._pose, self._rates.v(t), self._rates.omega(t)
+        v, w = self._rates_at(k)
+        return self._pose, v, w
