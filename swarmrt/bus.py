@@ -83,12 +83,20 @@ class MemoryBus:
         """Deliver queued messages until none is left (or ``until()`` is true); return how many
         were delivered."""
         q = self.queue
+        popleft = q.popleft
         n = 0
+        if until is None:  # the simulator's loop: every message of the run goes through here
+            while q:
+                topic, msg, subs = popleft()
+                for h in subs:
+                    h(topic, msg)
+                n += 1
+            return n
         while q:
-            topic, msg, subs = q.popleft()
+            topic, msg, subs = popleft()
             for h in subs:
                 h(topic, msg)
             n += 1
-            if until is not None and until():
+            if until():
                 break
         return n

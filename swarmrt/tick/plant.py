@@ -107,7 +107,7 @@ class PlantTicker:
             if m["k"] == k:
                 self.expected.add(rid)
                 self.got.add(rid)
-                self.outs[rid] = Output(cmd=m["u"], publish=NO_ESTIMATE, diag=m["diag"])
+                self.outs[rid] = Output(m["u"], NO_ESTIMATE, m["diag"])
 
     def on_cmd(self, topic: Topic, m: Message) -> None:
         """A robot's command (the bus has checked it is a valid cmd of the robot it names)."""
@@ -139,7 +139,7 @@ class PlantTicker:
             return
         self.expected.add(rid)
         self.got.add(rid)
-        self.outs[rid] = Output(cmd=m["u"], publish=NO_ESTIMATE, diag=m["diag"])
+        self.outs[rid] = Output(m["u"], NO_ESTIMATE, m["diag"])
         self.finish()
 
     def robot_gone(self, rid: str) -> None:

@@ -98,7 +98,9 @@ class RobotTicker:
 
     def on_estimate(self, topic: Topic, m: Message) -> None:
         self.estimate(topic[1], m)
-        while self.try_step() and self._pending is not None:
+        # only a pending pose can be completed by an estimate (in lockstep most estimates
+        # arrive after their reader has stepped: nothing to try)
+        while self._pending is not None and self.try_step():
             pass
 
     def pose(self, m: Message) -> None:
