@@ -181,11 +181,13 @@ class RobotNode:
 
     def step(self, k: int, t: float, pose: Pose) -> Output:
         """Deliver what is due at tick k and run the agent once."""
-        if self._state is not None:
+        state = self._state
+        if state is not None:
             for src in self.in_neighbours:
-                if self._state(src, self.id, k) != LINK_UP and (
+                if state(src, self.id, k) != LINK_UP and (
                     src in self.inputs or self._pending[src]
                 ):
                     self.forget(src)
         self._deliver(k)
-        return self.agent.step(Observation(k=k, t=t, pose=pose, inputs=self.inputs))
+        # positional: a keyword call costs as much again as the construction (every robot, tick)
+        return self.agent.step(Observation(k, t, pose, self.inputs))

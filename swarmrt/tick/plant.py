@@ -102,18 +102,25 @@ class PlantTicker:
         self._prev_outs, self.outs = self.outs, dict.fromkeys(self.ids)
         self.plant.disturb(k)
         publish_tick(self.bus, k, k * self.dt, self.plant.poses, self.expected, self.ids)
-        early, self._early = self._early, {}
-        for rid, m in early.items():  # answers that came ahead of this tick (see on_cmd)
-            if m["k"] == k:
-                self.expected.add(rid)
-                self.got.add(rid)
-                self.outs[rid] = Output(m["u"], NO_ESTIMATE, m["diag"])
+        if self._early:  # answers that came ahead of this tick (see on_cmd)
+            early, self._early = self._early, {}
+            for rid, m in early.items():
+                if m["k"] == k:
+                    self.expected.add(rid)
+                    self.got.add(rid)
+                    self.outs[rid] = Output(m["u"], NO_ESTIMATE, m["diag"])
 
     def on_cmd(self, topic: Topic, m: Message) -> None:
         """A robot's command (the bus has checked it is a valid cmd of the robot it names)."""
-        rid = m["id"]
+        rid, k = m["id"], m["k"]
         self.counters["received"] += 1
-        if m["k"] == self.k + 1 and not (self.halted or self.finished):
+        if k == self.k and rid not in self.got and not (self.halted or self.finished):
+            self.expected.add(rid)  # the awaited answer (the other cases follow)
+            self.got.add(rid)
+            self.outs[rid] = Output(m["u"], NO_ESTIMATE, m["diag"])
+            self.finish()
+            return
+        if k == self.k + 1 and not (self.halted or self.finished):
             # a command of the next tick: only a robot answering a forged pose sends it (the
             # genuine pose k+1 is published after every command of k). Kept, the first, for
             # tick k+1 — dropping it would leave the plant waiting at k+1 for an answer the
@@ -127,20 +134,14 @@ class PlantTicker:
                     c[rid] = c.get(rid, 0) + 1
                 self.counters["dropped_stale"] += 1
             return
-        if self.halted or self.finished or m["k"] != self.k or rid in self.got:  # late, a dup
-            # the first command of this tick or of the one before (a forgery may come late)
-            first = (self.outs if m["k"] == self.k else
-                     self._prev_outs if m["k"] == self.k - 1 else {}).get(rid)
-            if first is not None and (tuple(first.cmd), first.diag) != (tuple(m["u"]),
-                                                                        m["diag"]):
-                c = self.counters["conflicts"]  # a different second command: a forgery
-                c[rid] = c.get(rid, 0) + 1
-            self.counters["dropped_stale"] += 1
-            return
-        self.expected.add(rid)
-        self.got.add(rid)
-        self.outs[rid] = Output(m["u"], NO_ESTIMATE, m["diag"])
-        self.finish()
+        # late, a duplicate, or after the end. The first command of this tick or of the one
+        # before (a forgery may come late):
+        first = (self.outs if k == self.k else
+                 self._prev_outs if k == self.k - 1 else {}).get(rid)
+        if first is not None and (tuple(first.cmd), first.diag) != (tuple(m["u"]), m["diag"]):
+            c = self.counters["conflicts"]  # a different second command: a forgery
+            c[rid] = c.get(rid, 0) + 1
+        self.counters["dropped_stale"] += 1
 
     def robot_gone(self, rid: str) -> None:
         """``rid``'s process is gone: no longer waited for, driven with (0, 0)."""

@@ -221,12 +221,12 @@ class RobotTicker:
             raise AgentError(self.id, k, exc) from exc
         self._pending, self._held = self._held, None
         self._last_k = k
-        self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k,
-                                           "z": out.publish})
-        cmd = {"kind": "cmd", "id": self.id, "k": k, "u": out.cmd, "diag": out.diag}
+        rid, publish = self.id, self.bus.publish
+        publish(self._est_topic, {"kind": "estimate", "id": rid, "k": k, "z": out.publish})
+        cmd = {"kind": "cmd", "id": rid, "k": k, "u": out.cmd, "diag": out.diag}
         if k == 0:
             self._first_cmd = cmd
-        self.bus.publish(self._cmd_topic, cmd)
+        publish(self._cmd_topic, cmd)
         c = self.counters
         c["sent"] += 2
         c["ticks"] += 1
