@@ -53,7 +53,7 @@ class EstimatorGains:
     reading: EstimatorReading = "paper"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ sets each field through object.__setattr__
 class EstimatorRate:
     """Time derivative of an estimate, and the consensus corrections that went into it.
 
@@ -124,7 +124,7 @@ def distributed_derivative(
         -g.mu1 * xv - g.mu2 * sgn(xv),
         -g.mu3 * xw - g.mu4 * sgn(xw),
     )
-    return EstimatorRate(dz=dz, xi=(cx, cy, cth, xv, xw))
+    return EstimatorRate(dz, (cx, cy, cth, xv, xw))  # positional: every follower, every tick
 
 
 def euler_update(z: State5, dz: State5, dt: float) -> State5:

@@ -16,7 +16,7 @@ from swarmrt.control.kinematics import Pose, body_frame_error, wrap_angle
 GuardKind = Literal["floor", "none"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen __init__ sets each field through object.__setattr__
 class FormationError:
     """Body-frame formation error of one follower and the body-frame motion of its target.
 
@@ -45,12 +45,13 @@ def formation_error(
     x_e, y_e = body_frame_error(est_x + offset[0], est_y + offset[1], x, y, th)
     c = math.cos(th)
     s = math.sin(th)
+    # positional (x_e, y_e, e_theta, u_x, u_y): every follower builds one per tick
     return FormationError(
-        x_e=x_e,
-        y_e=y_e,
-        e_theta=wrap_angle(est_theta - th),
-        u_x=c * est_xdot + s * est_ydot,
-        u_y=-s * est_xdot + c * est_ydot,
+        x_e,
+        y_e,
+        wrap_angle(est_theta - th),
+        c * est_xdot + s * est_ydot,
+        -s * est_xdot + c * est_ydot,
     )
 
 
