@@ -167,4 +167,4 @@ class FollowerAgent(Agent):
             "guard": guard,
             "sat": 1.0 if limited else 0.0,
         }
-        return Output(cmd=(v, w), publish=publish, diag=diag)
+        return Output((v, w), publish, diag)  # (cmd, publish, diag): a keyword call costs more

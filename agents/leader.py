@@ -36,4 +36,4 @@ class LeaderAgent(Agent):
         ref_pose, v_r, w_r = self._ref.state(obs.k)
         v0, w0, s = leader_control(ref_pose, v_r, w_r, obs.pose, self._gains)
         x, y, th = obs.pose
-        return Output(cmd=(v0, w0), publish=(x, y, th, v0, w0), diag={"S": s})
+        return Output((v0, w0), (x, y, th, v0, w0), {"S": s})  # (cmd, publish, diag), positional

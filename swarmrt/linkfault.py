@@ -153,8 +153,11 @@ class FaultyLinks:
             # no random fault on this link: a message published at k (−1…T) is usable at k + 1
             # while the link is up at max(k, 0), dropped otherwise (what the general path below
             # computes, without numpy: robot processes of fault-free runs never import it)
-            deliver = [k + 1 if state[max(k, 0)] == LINK_UP else -1
-                       for k in range(-1, self.ticks + 1)]
+            if state.count(LINK_UP) == len(state):  # up throughout (built inside the run)
+                deliver = list(range(0, self.ticks + 2))
+            else:
+                deliver = [k + 1 if state[max(k, 0)] == LINK_UP else -1
+                           for k in range(-1, self.ticks + 1)]
             return LinkTable(state=state, deliver=deliver)
         return self._build_faulty(e, state, faults)
 
