@@ -186,13 +186,15 @@ class RobotNode:
     def step(self, k: int, t: float, pose: Pose) -> Output:
         """Deliver what is due at tick k and run the agent once, telling it how many ticks of
         plant time passed since its previous step (``Observation.steps``: 1 on the first)."""
-        if self._state is not None:
+        state = self._state
+        if state is not None:
             for src in self.in_neighbours:
-                if self._state(src, self.id, k) != LINK_UP and (
+                if state(src, self.id, k) != LINK_UP and (
                     src in self.inputs or self._pending[src]
                 ):
                     self.forget(src)
         self._deliver(k)
         last, self._last_k = self._last_k, k
         steps = 1 if last is None or k <= last else k - last
+        # positional: a keyword call costs as much again as the construction (every robot, tick)
         return self.agent.step(Observation(k, t, pose, self.inputs, steps, self.stamps))

@@ -124,7 +124,9 @@ class RobotTicker:
 
     def on_estimate(self, topic: Topic, m: Message) -> None:
         self.estimate(topic[1], m)
-        while self.try_step() and self._pending is not None:
+        # only a pending pose can be completed by an estimate (in lockstep most estimates
+        # arrive after their reader has stepped: nothing to try)
+        while self._pending is not None and self.try_step():
             pass
 
     def pose(self, m: Message) -> None:
@@ -255,13 +257,13 @@ class RobotTicker:
             raise AgentError(self.id, k, exc) from exc
         self._pending, self._held = self._held, None
         self._last_k = k
-        self.bus.publish(self._est_topic, {"kind": "estimate", "id": self.id, "k": k,
-                                           "z": out.publish})
-        cmd = {"kind": "cmd", "id": self.id, "k": k, "u": out.cmd, "diag": out.diag}
+        rid, publish = self.id, self.bus.publish
+        publish(self._est_topic, {"kind": "estimate", "id": rid, "k": k, "z": out.publish})
+        cmd = {"kind": "cmd", "id": rid, "k": k, "u": out.cmd, "diag": out.diag}
         self._last_out = (out.publish, cmd)
         if k == 0:
             self._first_cmd = cmd
-        self.bus.publish(self._cmd_topic, cmd)
+        publish(self._cmd_topic, cmd)
         c = self.counters
         c["sent"] += 2
         c["ticks"] += 1
