@@ -75,8 +75,8 @@ def watchdog(outs: Mapping[str, Output | None], timeout: int,
     """Lockstep's ``cmd_vel`` watchdog: a command held for ``timeout`` ticks or more (a stalled
     robot's, :data:`HELD`) stops its robot. Returns the outputs as applied (and recorded:
     v = ω = 0 for a stopped robot) and the stopped robots; counts ``watchdog_stops`` per robot."""
-    stopped = [rid for rid, o in outs.items()
-               if o is not None and o.diag and command_age(o) >= timeout]
+    stopped = [rid for rid, o in outs.items()  # (command_age inline: every robot, every tick)
+               if o is not None and HELD in o.diag and int(o.diag[HELD]) >= timeout]
     if not stopped:
         return outs, stopped
     by = counters["watchdog_stops_by_robot"]

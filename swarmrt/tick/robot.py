@@ -150,7 +150,8 @@ class RobotTicker:
         self.counters["received"] += 1
         self._pose_k = k
         self._pose_seen = (m["t"], m["pose"])
-        self._pose_wall = time.monotonic()
+        if not self.lockstep:  # the pose watchdog's, a real-time rule
+            self._pose_wall = time.monotonic()
         if self._zeroed:
             self._zeroed = False
             self.counters["pose_resyncs"] += 1
@@ -245,7 +246,7 @@ class RobotTicker:
                 live = self._live = [j for j, e in self.expected.items() if e]
             if not self.node.complete(k, live):
                 return False
-        stall = self._stall(k)
+        stall = self._stall(k) if self.stalls else None
         if stall is not None and self._last_out is not None:
             if self.lockstep:
                 self._hold(k)
