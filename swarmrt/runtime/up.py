@@ -193,6 +193,10 @@ def hosts_refusal(topology: Topology, opts: UpOptions) -> str | None:
     return None
 
 
+#: roles that watch a run and are not waited for by it
+OBSERVERS = ("monitor", "ros2")
+
+
 class Launcher:
     def __init__(self, topology: Topology, topology_path: Path, run_dir: Path, opts: UpOptions):
         self.topology = topology
@@ -228,7 +232,10 @@ class Launcher:
     def _spawn(self, name: str, role: str, module: str, args: list[str],
                stdin=subprocess.DEVNULL) -> Child:
         log = self.run_dir / "logs" / f"{name}.log"
-        env = child_env(dict(os.environ), self.opts.clock)
+        # the lockstep Zenoh runtime is for the processes of the loop; the observers (a monitor,
+        # the ROS 2 mirror) keep Zenoh's thread pools: they republish every tick to others and
+        # nobody waits for them (with one thread the mirror lost samples of a lockstep run)
+        env = child_env(dict(os.environ), None if role in OBSERVERS else self.opts.clock)
         env[PARENT_ENV] = str(os.getpid())
         env.setdefault("RUST_LOG", "error")
         argv = [sys.executable, "-m", module, *args]
