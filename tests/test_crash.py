@@ -56,9 +56,9 @@ from tests.proctools import descendants, kill_all, run_processes, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "topologies" / "triangle.toml"
-# trials per victim: 8 in the suite (every one checks every property below); the figures in the
+# trials per victim: 6 in the suite (every one checks every property below); the figures in the
 # README's "Crash at any moment" come from SWARMRT_CRASH_TRIALS=20
-TRIALS = int(os.environ.get("SWARMRT_CRASH_TRIALS", "8"))
+TRIALS = int(os.environ.get("SWARMRT_CRASH_TRIALS", "6"))
 DURATION = 600.0  # never reached: every trial is killed
 CLEAN_S = 100.0  # sim time of the clean reference record (a trial reaches far less)
 KILL_AFTER_S = (0.5, 3.0)

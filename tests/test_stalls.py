@@ -30,7 +30,7 @@ TRIANGLE = ROOT / "topologies" / "triangle.toml"
 ROLES = ["R0", "R1", "R2", "R3", "plant", "router", "supervisor"]
 STALLS_S = (0.5, 1.5, 3.0, 10.0)
 DURATION = 10.0  # 1,001 ticks: the four stalls fall at seeded ticks among them
-PARALLEL = 4  # frozen runs at a time
+PARALLEL = len(ROLES)  # frozen runs at a time: all of them
 
 pytestmark = [pytest.mark.processes, pytest.mark.slow]
 
