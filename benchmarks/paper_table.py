@@ -6,7 +6,7 @@ the paper does not print its own) and, at each,
 
 * the distributed estimator (43) in both readings of where γ sits (``[estimator] reading``:
   ``paper`` = as printed, γ on the leader term of every line; ``uniform`` = γ on the whole
-  disagreement of (43a–c), the project's default before issue 18) × every follower law
+  disagreement of (43a–c), the project's former default) × every follower law
   (``[follower] controller``: ``pd`` — eqs. 61 + 69 with the 1/Ω guard as in the file; ``p`` —
   K2 = 0; ``kanayama`` — non-singular comparison law; ``lookahead`` — ours, commands limited);
 * the baselines ``centralized`` and ``consensus`` (no estimator, so no reading) × every law;

@@ -1,4 +1,4 @@
-"""Stop the plant of a real-time run with SIGSTOP for a while, then SIGCONT (issue 13).
+"""Stop the plant of a real-time run with SIGSTOP for a while, then SIGCONT.
 
     python scripts/plant_sigstop.py OUT [--at 20] [--stop 3] [--duration 60] [-- UP_ARGS…]
 

@@ -1,4 +1,4 @@
-"""The figures of a run that say whether real time held the formation (issue 13).
+"""The figures of a run that say whether real time held the formation.
 
     python scripts/rtcheck.py RUN_DIR [RUN_DIR …] [--mark T] [--threshold 1.0] [--json]
 

@@ -1,4 +1,4 @@
-"""Soak run: a real-time swarm for 30 minutes with a robot crash every minute (issue 8 item 3).
+"""Soak run: a real-time swarm for 30 minutes with a robot crash every minute.
 
 The exact command (≈ 31 min of wall time; run it by hand, on a machine as quiet as you have)::
 

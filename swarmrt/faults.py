@@ -1,4 +1,4 @@
-"""Fault specifications: what goes wrong in a run, when, and on which links or robots (issue 4).
+"""Fault specifications: what goes wrong in a run, when, and on which links or robots.
 
 Faults are declared in a topology as ``[[faults]]`` tables, or on the command line as
 ``--fault 'KIND key=value …'`` with the same keys. A command-line value is read as a TOML value

@@ -3,7 +3,7 @@
 :data:`CLAIMS` holds every claim with the paper's words (quoted from the text) and the experiment
 that tests it. :func:`build` turns :class:`swarmrt.experiments.Results` into one report section
 per experiment (tables, PNG figures), a :class:`Verdict` per claim and the project's own checks
-(issue 4's acceptance items). :func:`refinements` asks for the runs that bisect the delay at which
+(the project's own checks). :func:`refinements` asks for the runs that bisect the delay at which
 the formation is lost.
 
 How a verdict is decided (the same words as on the page, :func:`definitions_lines`):
@@ -204,7 +204,7 @@ class Verdict:
 
 @dataclass
 class Check:
-    """A check of this project (issue 4's acceptance), not a claim of the paper."""
+    """A check of this project (the project's own), not a claim of the paper."""
 
     name: str
     ok: bool | None

@@ -1,4 +1,4 @@
-"""``swarmrt bench``: how fast and how steady the runtime is on this machine (issue 7).
+"""``swarmrt bench``: how fast and how steady the runtime is on this machine.
 
 Modules: :mod:`~swarmrt.bench.scenarios` (N-robot topologies), :mod:`~swarmrt.bench.runs`
 (lockstep, in-process and real-time runs, peak RSS), :mod:`~swarmrt.bench.transport` (estimate

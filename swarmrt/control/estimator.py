@@ -31,7 +31,7 @@ State5 = tuple[float, float, float, float, float]
 #:   "x̂̇_i = v̂_i cos θ̂_i + γ_i (x0 − x̂_i) + Σ_{j∈N_i} (x̂_j − x̂_i)" and
 #:   "v̂̇_i = μ1 γ_i (v0 − v̂_i) + Σ (v̂_j − v̂_i) + μ2 γ_i (v0 − v̂_i) + Σ (v̂_j − v̂_i)".
 #: * ``"uniform"`` — γ multiplies the whole disagreement ξ_i (leader and neighbour terms) of
-#:   (43a–c); (43d,e) carry no γ. The project's default until issue 18.
+#:   (43a–c); (43d,e) carry no γ. The project's former default.
 #: * ``"leader-pose"`` — γ on the leader term of (43a–c) only; (43d,e) carry no γ.
 EstimatorReading = Literal["paper", "uniform", "leader-pose"]
 READINGS: tuple[str, ...] = ("paper", "uniform", "leader-pose")

@@ -54,7 +54,7 @@ def install_stop_handlers(stop: threading.Event) -> None:
     Calling ``stop.set()`` in the handler itself deadlocks when a second signal arrives while
     the first handler (or the main thread) holds the Event's lock — which happens when
     ``swarmrt up`` is SIGKILLed: the parent-death signal and the watchdog's SIGTERM come
-    microseconds apart, and robots were left running forever (issue 8, tests/test_crash.py).
+    microseconds apart, and robots were left running forever (tests/test_crash.py).
     """
     r, w = os.pipe()
     os.set_blocking(w, False)

@@ -376,7 +376,7 @@ class SupervisorProcess:
                 "deadline_miss_rate": plant.get("deadline_miss_rate"),
                 "tick_jitter_ms": plant.get("tick_jitter_ms"),
                 "cmd_latency_ms": plant.get("cmd_latency_ms"),
-                # issue 13: the cmd_vel watchdog's stops, the clock's slips, the robots' pose
+                # the cmd_vel watchdog's stops, the clock's slips, the robots' pose
                 # timeouts (and the largest delay from a robot's last pose to its (0, 0))
                 "watchdog_stops": plant.get("watchdog_stops"),
                 "clock_slips": plant.get("clock_slips"),
