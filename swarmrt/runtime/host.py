@@ -56,6 +56,7 @@ from swarmrt.runtime.proc import (
     watch_parent,
     zenoh_options,
 )
+from swarmrt.runtime.robot import LINGER_S, MAIN_WAKE_S, STATS_EVERY_S  # a robot's pace
 from swarmrt.runtime.zbus import ZenohBus
 from swarmrt.runtime.zconfig import (
     ZenohOptions,
@@ -66,10 +67,6 @@ from swarmrt.runtime.zconfig import (
 )
 from swarmrt.tick.robot import RobotTicker
 from swarmrt.topology import Topology, load_topology
-
-STATS_EVERY_S = 1.0
-LINGER_S = 0.05
-MAIN_WAKE_S = 0.1
 
 
 def host_name(i: int) -> str:
